@@ -1,0 +1,33 @@
+# piezo_ros: `make demo` and `make test` set themselves up (they create .venv through `make venv`).
+PYTHON ?= python3
+VENV := $(CURDIR)/.venv
+BIN := $(VENV)/bin
+DEPS_STAMP := $(VENV)/.deps-installed
+PKG_STAMP := $(VENV)/.pkg-installed
+SOURCES := $(shell find piezo_ros config resource -type f -not -name '*.pyc') setup.py setup.cfg package.xml
+export AMENT_PREFIX_PATH := $(VENV)
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+PYTEST_ARGS ?=
+
+.PHONY: venv test demo bench clean
+
+venv: $(PKG_STAMP)
+
+$(DEPS_STAMP): requirements-ros.txt setup.py
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -r requirements-ros.txt
+	$(BIN)/pip install --quiet '.[test]'
+	touch $@
+
+# a regular (not editable) install, so the ament index marker and config/ land in .venv/share
+$(PKG_STAMP): $(DEPS_STAMP) $(SOURCES)
+	$(BIN)/pip install --quiet --no-deps --force-reinstall .
+	rm -rf build *.egg-info
+	touch $@
+
+test: venv
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+clean:
+	rm -rf $(VENV) build install log *.egg-info .pytest_cache

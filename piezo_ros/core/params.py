@@ -1,0 +1,107 @@
+"""Stage parameters (paper Table 1) and their validation."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+RATE_HZ_MIN = 1.0
+RATE_HZ_MAX = 20000.0
+
+
+class ParameterError(ValueError):
+    """A parameter value or combination that the stage cannot accept."""
+
+
+@dataclass(frozen=True)
+class StageParams:
+    """Physical parameters of eqs 11-12, in SI units; defaults are the paper's Table 1.
+
+    Attributes:
+        m: Moving mass [kg].
+        b: Damping coefficient [N s/m].
+        k: Stiffness [N/m].
+        d: Piezoelectric constant [m/V].
+        alpha: Bouc-Wen gain (dimensionless).
+        beta: Bouc-Wen shape parameter [1/V].
+        gamma: Bouc-Wen shape parameter [1/V].
+        f_ext: External force [N].
+    """
+
+    m: float = 2.17
+    b: float = 4378.67
+    k: float = 3.0e5
+    d: float = 9.013e-7
+    alpha: float = 0.38
+    beta: float = 0.0335
+    gamma: float = 0.0295
+    f_ext: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Reject invalid values at construction, so no invalid instance ever exists."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f'{f.name} must be a number, got {value!r}')
+            if not math.isfinite(value):
+                raise ParameterError(f'{f.name} must be finite, got {value}')
+        for name in ('m', 'k', 'd'):
+            if getattr(self, name) <= 0.0:
+                raise ParameterError(f'{name} must be > 0, got {getattr(self, name)}')
+        if self.b < 0.0:
+            raise ParameterError(f'b must be >= 0, got {self.b}')
+        if self.alpha < 0.0:
+            raise ParameterError(f'alpha must be >= 0, got {self.alpha}')
+        if self.beta < abs(self.gamma):
+            raise ParameterError(
+                f'beta must be >= |gamma| (bounded hysteresis), got beta={self.beta}, '
+                f'gamma={self.gamma}')
+
+    @property
+    def hysteresis_bound(self) -> float:
+        """Largest |z| reachable from rest: alpha d / (beta + gamma), or inf if that is 0."""
+        c = self.beta + self.gamma
+        return math.inf if c == 0.0 else self.alpha * self.d / c
+
+    def with_values(self, **values: Any) -> StageParams:
+        """Return a copy with some values replaced (validated as a whole).
+
+        Raises:
+            ParameterError: If a name is unknown or the result is invalid.
+        """
+        unknown = set(values) - {f.name for f in fields(self)}
+        if unknown:
+            raise ParameterError(f'unknown stage parameter(s): {", ".join(sorted(unknown))}')
+        return replace(self, **{k: float(v) if isinstance(v, int) and not isinstance(v, bool)
+                                else v for k, v in values.items()})
+
+    def as_dict(self) -> dict[str, float]:
+        """Return the parameters as a plain dict."""
+        return asdict(self)
+
+
+def validate_rate(rate_hz: float) -> float:
+    """Check a stage or publish rate.
+
+    Raises:
+        ParameterError: If rate_hz is not finite or outside [RATE_HZ_MIN, RATE_HZ_MAX].
+    """
+    if not math.isfinite(rate_hz) or not RATE_HZ_MIN <= rate_hz <= RATE_HZ_MAX:
+        raise ParameterError(
+            f'rate_hz must be in [{RATE_HZ_MIN:g}, {RATE_HZ_MAX:g}], got {rate_hz}')
+    return float(rate_hz)
+
+
+def validate_voltage_range(voltage_min: float, voltage_max: float) -> tuple[float, float]:
+    """Check the amplifier's voltage range.
+
+    Raises:
+        ParameterError: If either bound is not finite or voltage_min >= voltage_max.
+    """
+    if not (math.isfinite(voltage_min) and math.isfinite(voltage_max)):
+        raise ParameterError(
+            f'voltage limits must be finite, got [{voltage_min}, {voltage_max}]')
+    if voltage_min >= voltage_max:
+        raise ParameterError(
+            f'voltage_min must be < voltage_max, got {voltage_min} >= {voltage_max}')
+    return float(voltage_min), float(voltage_max)

@@ -1,0 +1,105 @@
+"""Drive a PiezoStage from a clock: whole steps on a fixed time grid, commands at step boundaries."""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+from piezo_ros.core.model import PiezoStage
+
+
+@dataclass(frozen=True)
+class Advance:
+    """Outcome of one `advance_to`: steps taken, and whether the clock had gone backwards."""
+
+    steps: int
+    jumped_back: bool = False
+
+
+class StageRunner:
+    """Advances a stage on a grid of period_ns from an origin, in integer nanoseconds.
+
+    A command stamped at time t takes effect at the first grid point >= t, so a
+    late tick is caught up exactly as if it had been on time, and physical time
+    never drifts. Stretches with no command are advanced in one exact step.
+    """
+
+    def __init__(self, stage: PiezoStage, period_ns: int) -> None:
+        self.stage = stage
+        self._period_ns = int(period_ns)
+        self._t_ns: int | None = None
+        self._pending: deque[tuple[int, float]] = deque()
+        self.time_jumps_back = 0
+
+    @property
+    def t_ns(self) -> int | None:
+        """Model time [ns], None before `start`."""
+        return self._t_ns
+
+    @property
+    def period_ns(self) -> int:
+        """Step length [ns]."""
+        return self._period_ns
+
+    def start(self, origin_ns: int) -> None:
+        """Put the model at origin_ns and apply the commands stamped up to then."""
+        self._t_ns = int(origin_ns)
+        self._apply_due()
+
+    def command(self, t_ns: int, u: float) -> None:
+        """Queue a validated voltage received at t_ns (stamps are kept in order)."""
+        if self._pending and t_ns < self._pending[-1][0]:
+            t_ns = self._pending[-1][0]
+        self._pending.append((int(t_ns), float(u)))
+
+    @property
+    def pending(self) -> int:
+        """Number of commands received but not applied yet."""
+        return len(self._pending)
+
+    def clear(self) -> None:
+        """Drop the commands not yet applied."""
+        self._pending.clear()
+
+    def advance_to(self, now_ns: int) -> Advance:
+        """Advance in whole steps to the last grid point <= now_ns.
+
+        Time going backwards integrates nothing: the state is held and the grid
+        restarts at now_ns.
+        """
+        if self._t_ns is None:
+            self.start(now_ns)
+            return Advance(0)
+        if now_ns < self._t_ns:
+            self.time_jumps_back += 1
+            self._t_ns = int(now_ns)
+            self._pending = deque((min(t, self._t_ns), u) for t, u in self._pending)
+            self._apply_due()
+            return Advance(0, jumped_back=True)
+        self._apply_due()
+        period = self._period_ns
+        end = self._t_ns + (now_ns - self._t_ns) // period * period
+        steps = (end - self._t_ns) // period
+        while self._t_ns < end:
+            if self._pending:
+                due = self._t_ns + -(-(self._pending[0][0] - self._t_ns) // period) * period
+                target = min(max(due, self._t_ns + period), end)
+            else:
+                target = end
+            self.stage.advance((target - self._t_ns) // period)
+            self._t_ns = target
+            self._apply_due()
+        return Advance(steps)
+
+    def set_period(self, period_ns: int, now_ns: int) -> None:
+        """Change the step length, first bringing the model exactly to now_ns."""
+        self.advance_to(now_ns)
+        if self._t_ns is not None and now_ns > self._t_ns:
+            self.stage.advance_by((now_ns - self._t_ns) * 1e-9)
+            self._t_ns = int(now_ns)
+            self._apply_due()
+        self._period_ns = int(period_ns)
+        self.stage.configure(dt=self._period_ns * 1e-9)
+
+    def _apply_due(self) -> None:
+        while self._pending and self._pending[0][0] <= self._t_ns:
+            self.stage.apply(self._pending.popleft()[1])

@@ -1,0 +1,49 @@
+"""Helpers shared by the nodes for declaring and validating parameters."""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from piezo_ros.core.params import ParameterError
+
+
+def describe(description: str, low: float | None = None,
+             high: float | None = None) -> ParameterDescriptor:
+    """A descriptor with a description and, when both bounds are given, a floating-point range."""
+    descriptor = ParameterDescriptor(description=description)
+    if low is not None and high is not None:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high)]
+    return descriptor
+
+
+def declare(node: Node, specs: Iterable[tuple[str, Any, ParameterDescriptor]]) -> dict[str, Any]:
+    """Declare parameters and return their start-up values by name."""
+    return {name: node.declare_parameter(name, default, descriptor).value
+            for name, default, descriptor in specs}
+
+
+def guard(node: Node, names: Iterable[str],
+          check: Callable[[dict[str, Any]], object]) -> None:
+    """Reject parameter sets for which check(all current values with the changes) raises.
+
+    The reason `ros2 param set` shows is the ParameterError's message.
+    """
+    watched = set(names)
+
+    def on_set(parameters: list[Parameter]) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters if p.name in watched}
+        if not changes:
+            return SetParametersResult(successful=True)
+        values = {n: node.get_parameter(n).value for n in watched} | changes
+        try:
+            check(values)
+        except ParameterError as exc:
+            node.get_logger().warning(f'rejected parameter change {changes}: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)

@@ -1,0 +1,30 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'piezo_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'benchmarks']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'mcap',
+                      'zstandard', 'lz4'],
+    zip_safe=True,
+    maintainer='piezo_ros maintainers',
+    maintainer_email='maintainers@piezo-ros.example.org',
+    description='A Bouc-Wen piezo stack stage as a ROS 2 device, with waveform and MCAP recorder',
+    license='Apache-2.0',
+    extras_require={'test': ['pytest', 'hypothesis', 'rosbags', 'mcap-ros2-support']},
+    entry_points={
+        'console_scripts': [
+            'piezo_stage = piezo_ros.nodes.stage:main',
+            'piezo_waveform = piezo_ros.nodes.waveform:main',
+        ],
+    },
+)

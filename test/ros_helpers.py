@@ -1,0 +1,66 @@
+"""Launch-free helpers: a private rclpy context, an executor, and waiting on conditions."""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+
+@contextmanager
+def ros_context(args: list[str] | None = None) -> Iterator[Context]:
+    """A fresh rclpy context, shut down afterwards."""
+    context = Context()
+    rclpy.init(args=args, context=context)
+    try:
+        yield context
+    finally:
+        rclpy.shutdown(context=context)
+
+
+class Graph:
+    """Nodes spun together in one executor, with waits on conditions instead of sleeps."""
+
+    def __init__(self, context: Context) -> None:
+        self.context = context
+        self.executor = SingleThreadedExecutor(context=context)
+        self.nodes: list[Node] = []
+
+    def add(self, node: Node) -> Node:
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def wait_for(self, condition: Callable[[], bool], timeout_s: float = 10.0,
+                 what: str = 'condition') -> None:
+        """Spin until condition() is true; fail after timeout_s."""
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def wait_future(self, future, timeout_s: float = 10.0, what: str = 'future'):
+        self.wait_for(future.done, timeout_s, what)
+        return future.result()
+
+    def close(self) -> None:
+        for node in self.nodes:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+
+
+@contextmanager
+def graph(args: list[str] | None = None) -> Iterator[Graph]:
+    """A context and an executor for one test."""
+    with ros_context(args) as context:
+        g = Graph(context)
+        try:
+            yield g
+        finally:
+            g.close()

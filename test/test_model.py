@@ -1,0 +1,117 @@
+"""The stage model against an independent scipy reference and closed forms."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from reference import reference_held, reference_hysteresis
+from waves import paper_triangle
+
+from piezo_ros.core import ParameterError, PiezoStage, StageParams, StageState, simulate
+
+
+@pytest.mark.parametrize('amplitude', [80.0, 90.0, 100.0])
+@pytest.mark.parametrize('dt', [1e-2, 1e-3, 1e-4])
+def test_paper_triangle_matches_reference(amplitude, dt):
+    u = paper_triangle(amplitude, dt)
+    ref = reference_held(u, dt)
+    got = simulate(u, dt).displacement
+    peak = np.max(np.abs(ref))
+    assert 50e-6 < peak < 100e-6  # tens of micrometres, as in the paper's figures
+    assert np.max(np.abs(got - ref)) <= 1e-6 * peak
+
+
+def test_held_step_is_exact():
+    """A step to 50 V held for 0.3 s against the closed-form overdamped step response."""
+    p, dt, n = StageParams(), 1e-3, 300
+    res = simulate(np.full(n, 50.0), dt)
+    z = reference_hysteresis(np.array([50.0]), p)[0]
+    assert res.hysteresis[0] == pytest.approx(z, rel=1e-10)
+    # x(t) = x_ss (1 - (l2 e^{l1 t} - l1 e^{l2 t}) / (l2 - l1)) with the poles l1, l2
+    l1, l2 = np.roots([p.m, p.b, p.k])
+    x_ss = p.d * 50.0 - z
+    t = res.time
+    expected = x_ss * (1.0 - (l2 * np.exp(l1 * t) - l1 * np.exp(l2 * t)) / (l2 - l1))
+    np.testing.assert_allclose(res.displacement, expected, rtol=0, atol=1e-12 * x_ss)
+    # one step of 0.3 s lands where 300 steps of 1 ms do
+    big = PiezoStage(dt=n * dt)
+    big.step(50.0)
+    final = PiezoStage(dt=dt)
+    for _ in range(n):
+        final.step(50.0)
+    assert big.x == pytest.approx(final.x, rel=1e-12)
+
+
+def test_rates_agree_at_shared_instants():
+    rng = np.random.default_rng(1)
+    coarse = rng.uniform(-20.0, 120.0, size=60)  # changes only every 10 ms
+    results = {}
+    for factor in (1, 10, 100):
+        dt = 1e-2 / factor
+        results[factor] = simulate(np.repeat(coarse, factor), dt).displacement[::factor]
+    scale = np.max(np.abs(results[1]))
+    for factor in (10, 100):
+        assert np.max(np.abs(results[factor] - results[1])) <= 1e-12 * scale
+
+
+def test_per_step_api_equals_offline_bit_for_bit():
+    u = paper_triangle(100.0, 1e-3)
+    offline = simulate(u, 1e-3)
+    stage = PiezoStage(dt=1e-3)
+    xs, zs = [], []
+    for value in u:
+        stage.apply(value)
+        xs.append(stage.x)
+        zs.append(stage.z)
+        stage.advance()
+    assert np.array_equal(offline.displacement, xs)
+    assert np.array_equal(offline.hysteresis, zs)
+
+
+def test_loop_does_not_return_to_origin_and_lags():
+    """The paper's observations: an offset at 0 V after a cycle, the peak lagging the input's."""
+    dt = 1e-4
+    u = paper_triangle(80.0, dt, cycles=2)
+    res = simulate(u, dt)
+    one_cycle = int(round(1.0 / dt))
+    assert res.displacement[one_cycle] > 0.05 * res.displacement.max()
+    lag = (np.argmax(res.displacement[:one_cycle]) - np.argmax(u[:one_cycle])) * dt
+    assert 0.0 < lag < 0.1
+
+
+def test_initial_state_and_negative_voltages():
+    u = -paper_triangle(30.0, 1e-3)
+    p = StageParams()
+    start = StageState(x=1e-6, v=0.0, z=2e-7, u=0.0)
+    res = simulate(u, 1e-3, p, start)
+    z_ref = reference_hysteresis(u, p, z0=2e-7)
+    np.testing.assert_allclose(res.hysteresis, z_ref, rtol=0, atol=1e-9 * np.max(np.abs(z_ref)))
+    assert res.displacement[0] == 1e-6
+    assert res.displacement.min() < 0.0
+
+
+def test_parameter_changes_keep_state():
+    stage = PiezoStage(dt=1e-3)
+    for _ in range(50):
+        stage.step(60.0)
+    before = stage.state
+    stage.configure(params=stage.params.with_values(k=6e5), dt=5e-4)
+    assert stage.state == before
+    assert stage.dt == 5e-4 and stage.params.k == 6e5
+
+
+@pytest.mark.parametrize('bad', [
+    {'m': 0.0}, {'k': -1.0}, {'d': 0.0}, {'b': -1e-3}, {'alpha': -0.1},
+    {'beta': 0.01, 'gamma': 0.02}, {'m': math.nan}, {'gamma': math.inf}, {'m': 'heavy'},
+])
+def test_invalid_parameters_rejected(bad):
+    with pytest.raises(ParameterError):
+        StageParams().with_values(**bad)
+
+
+def test_simulate_rejects_bad_input():
+    with pytest.raises(ParameterError, match='non-finite'):
+        simulate([0.0, math.nan], 1e-3)
+    with pytest.raises(ParameterError, match='dt'):
+        simulate([0.0], 0.0)
