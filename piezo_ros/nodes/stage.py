@@ -1,13 +1,9 @@
 """The stage node: voltage in, displacement out, at a fixed timer rate."""
 from __future__ import annotations
 
-import sys
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
@@ -15,9 +11,10 @@ from std_srvs.srv import Trigger
 
 from piezo_ros.core.commands import CommandFilter, Verdict
 from piezo_ros.core.model import PiezoStage
-from piezo_ros.core.params import ParameterError, StageParams, validate_rate
+from piezo_ros.core.params import StageParams, validate_rate
 from piezo_ros.core.runner import StageRunner
 from piezo_ros.nodes.params import declare, describe, guard
+from piezo_ros.nodes.spin import run
 
 _DEFAULTS = StageParams()
 PHYSICAL = ('m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext')
@@ -147,16 +144,7 @@ def _period_ns(rate_hz: float) -> int:
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_stage`."""
-    try:
-        with rclpy.init(args=args):
-            try:
-                node = PiezoStageNode()
-            except (ParameterError, ParameterException) as exc:
-                rclpy.logging.get_logger('piezo_stage').fatal(f'invalid parameters: {exc}')
-                sys.exit(2)
-            rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+    run('piezo_stage', PiezoStageNode, args)
 
 
 if __name__ == '__main__':

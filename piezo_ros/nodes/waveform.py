@@ -1,0 +1,126 @@
+"""The waveform node: publishes a drive voltage computed from elapsed clock time."""
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool, Float64
+from std_srvs.srv import Trigger
+
+from piezo_ros.core.params import validate_rate
+from piezo_ros.core.waveforms import SHAPES, Waveform
+from piezo_ros.nodes.params import declare, describe, guard
+from piezo_ros.nodes.spin import run
+
+_W = Waveform()
+SHAPE_FIELDS = tuple(f.name for f in fields(Waveform))
+PARAMETERS = (
+    ('shape', _W.shape, describe(f'one of {", ".join(SHAPES)}')),
+    ('amplitude', _W.amplitude, describe('span above offset [V]')),
+    ('offset', _W.offset, describe('value the waveform starts from [V]')),
+    ('frequency_hz', _W.frequency_hz, describe('repetition (chirp: start) frequency [Hz], > 0')),
+    ('cycles', _W.cycles, describe('periods to play, 0 = endless')),
+    ('symmetry', _W.symmetry, describe('fraction of the period rising (square: high), in (0, 1)')),
+    ('phase', _W.phase, describe('phase advance [rad]')),
+    ('chirp_end_hz', _W.chirp_end_hz, describe('chirp frequency at the end of a sweep [Hz]')),
+    ('sweep_s', _W.sweep_s, describe('duration of one chirp sweep [s]')),
+    ('levels', list(_W.levels), describe('voltages of the steps sequence [V]')),
+    ('dwell_s', _W.dwell_s, describe('time on each step level [s]')),
+    ('rate_hz', 1000.0, describe('publish rate [Hz]', 1.0, 20000.0)),
+    ('autostart', True, describe('start playing at start-up')),
+    ('exit_when_done', False, describe('end the process after the last cycle')),
+)
+DONE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _check(values: dict[str, Any]) -> tuple[Waveform, float]:
+    """Validate a full parameter set; raises ParameterError with the reason."""
+    shape = {n: values[n] for n in SHAPE_FIELDS} | {'levels': tuple(values['levels'])}
+    return Waveform(**shape), validate_rate(values['rate_hz'])
+
+
+class WaveformNode(Node):
+    """Plays a Waveform on `voltage`; signals `waveform_done` (latched) after the last cycle."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('piezo_waveform', **kwargs)
+        values = declare(self, PARAMETERS)
+        self._waveform, rate_hz = _check(values)
+        self._pub = self.create_publisher(Float64, 'voltage', 10)
+        self._pub_done = self.create_publisher(Bool, 'waveform_done', DONE_QOS)
+        self.create_service(Trigger, 'start', self._on_start)
+        self.create_service(Trigger, 'stop', self._on_stop)
+        guard(self, [name for name, _, _ in PARAMETERS], _check)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self._start_ns: int | None = None
+        self._playing, self._finished = bool(values['autostart']), False
+        self._pub_done.publish(Bool(data=False))
+        self._timer = self.create_timer(1.0 / rate_hz, self._on_tick)
+
+    @property
+    def waveform(self) -> Waveform:
+        """The waveform being played."""
+        return self._waveform
+
+    @property
+    def done(self) -> bool:
+        """True once the last cycle has been played."""
+        return self._finished
+
+    def _on_tick(self) -> None:
+        if not self._playing:
+            return
+        now = self.get_clock().now().nanoseconds
+        if now == 0:
+            return  # sim time without a /clock yet
+        if self._start_ns is None:
+            self._start_ns = now
+        elapsed = (now - self._start_ns) * 1e-9
+        w = self._waveform
+        if elapsed >= w.duration_s:
+            self._finish()
+            return
+        self._pub.publish(Float64(data=w.value(elapsed)))
+
+    def _finish(self) -> None:
+        w = self._waveform
+        self._pub.publish(Float64(data=w.final_value))
+        self._playing, self._finished = False, True
+        self._pub_done.publish(Bool(data=True))
+        self.get_logger().info(
+            f'{w.shape} done after {w.cycles} cycle(s), holding {w.final_value} V')
+        if self.get_parameter('exit_when_done').value:
+            for pub in (self._pub, self._pub_done):
+                pub.wait_for_all_acked()
+            self.context.try_shutdown()
+
+    def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._start_ns, self._playing, self._finished = None, True, False
+        self._pub_done.publish(Bool(data=False))
+        response.success, response.message = True, f'playing {self._waveform.shape} from t = 0'
+        return response
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._playing = False
+        response.success, response.message = True, 'stopped; the last value is held downstream'
+        return response
+
+    def _on_parameters_set(self, parameters: list[Parameter]) -> None:
+        values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
+        self._waveform, rate_hz = _check(values)
+        if 'rate_hz' in {p.name for p in parameters}:
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / rate_hz, self._on_tick)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of `piezo_waveform`."""
+    run('piezo_waveform', WaveformNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,48 @@
+"""The ROS path: `colcon build` of this package gives what `ros2 run piezo_ros ...` needs."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from catkin_pkg.package import parse_package
+
+REPO = Path(__file__).resolve().parents[1]
+EXECUTABLES = ('piezo_stage', 'piezo_waveform')
+
+
+def test_package_xml_is_valid_format_3():
+    package = parse_package(REPO / 'package.xml')
+    package.validate()
+    assert package.package_format == 3 and package.name == 'piezo_ros'
+    assert package.get_build_type() == 'ament_python'
+    names = {d.name for d in package.exec_depends}
+    assert {'rclpy', 'std_msgs', 'std_srvs', 'rosgraph_msgs'} <= names
+
+
+def test_colcon_build_installs_executables_config_and_marker(tmp_path):
+    colcon = Path(sys.executable).with_name('colcon')
+    ws = tmp_path / 'ws'
+    (ws / 'src').mkdir(parents=True)
+    shutil.copytree(REPO, ws / 'src' / 'piezo_ros',
+                    ignore=shutil.ignore_patterns('.venv', '.git', 'runs', '__pycache__'))
+    env = os.environ | {'AMENT_PREFIX_PATH': sys.prefix}
+    subprocess.run([str(colcon), 'build', '--event-handlers', 'console_direct-'], cwd=ws,
+                   env=env, check=True, capture_output=True, timeout=300)
+    prefix = ws / 'install' / 'piezo_ros'
+    for exe in EXECUTABLES:
+        assert (prefix / 'lib' / 'piezo_ros' / exe).is_file()
+    assert (prefix / 'share' / 'piezo_ros' / 'config' / 'paper_table1.yaml').is_file()
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+            / 'piezo_ros').is_file()
+    # the installed script runs from the install space (here: rejecting a bad parameter)
+    site = next((prefix / 'lib').glob('python3*/site-packages'))
+    proc = subprocess.run(
+        [sys.executable, str(prefix / 'lib' / 'piezo_ros' / 'piezo_stage'),
+         '--ros-args', '-p', 'rate_hz:=0.5'],
+        env=env | {'PYTHONPATH': str(site)}, cwd=tmp_path, capture_output=True, text=True,
+        timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert 'rate_hz out of range' in proc.stderr + proc.stdout
