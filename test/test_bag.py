@@ -1,0 +1,163 @@
+"""The bag writer, reader and recovery, checked with independent readers."""
+from __future__ import annotations
+
+import shutil
+import struct
+
+import numpy as np
+import pytest
+import yaml
+from bags import mcap_messages, rosbags_messages
+from mcap.reader import make_reader
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
+from rclpy.serialization import serialize_message
+
+from piezo_ros.core.bag import BagError, BagWriter, message_definition, read_topic, recover_bag
+from piezo_ros.core.bag.metadata import qos_yaml
+
+INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+RELIABLE_VOLATILE = qos_yaml([{
+    'history': 1, 'depth': 10, 'reliability': 1, 'durability': 2, 'deadline': INFINITE,
+    'lifespan': INFINITE, 'liveliness': 1, 'liveliness_lease_duration': INFINITE,
+    'avoid_ros_namespace_conventions': False}])
+
+FLOAT64 = 'std_msgs/msg/Float64'
+T0 = 1_700_000_000_000_000_000
+
+
+def cdr_float64(value: float) -> bytes:
+    return b'\x00\x01\x00\x00' + struct.pack('<d', value)
+
+
+def write_numbers(writer: BagWriter, topic: str, values, t0: int = T0, step: int = 1_000_000):
+    for i, v in enumerate(values):
+        writer.write(topic, cdr_float64(v), t0 + i * step)
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_round_trip_through_both_readers(tmp_path, compression):
+    bag = tmp_path / 'run'
+    values = np.linspace(-1e-5, 8e-5, 2500)
+    with BagWriter(bag, compression=compression, chunk_size_bytes=4096) as w:
+        for topic in ('/displacement', '/voltage'):
+            w.add_topic(topic, FLOAT64, message_definition(FLOAT64), RELIABLE_VOLATILE,
+                        'RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a')
+        write_numbers(w, '/displacement', values)
+        write_numbers(w, '/voltage', values * 1e6, t0=T0 + 500)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'mcap' and meta['ros_distro'] == 'jazzy'
+    assert meta['message_count'] == 5000 and meta['relative_file_paths'] == ['run_0.mcap']
+    assert {t['topic_metadata']['name']: t['message_count']
+            for t in meta['topics_with_message_count']} == {'/displacement': 2500,
+                                                            '/voltage': 2500}
+    via_rosbags = rosbags_messages(bag)
+    assert [m.data for _, m in via_rosbags['/displacement']] == values.tolist()
+    via_mcap = mcap_messages(bag / 'run_0.mcap')
+    assert [m.data for _, m in via_mcap['/voltage']] == (values * 1e6).tolist()
+    with open(bag / 'run_0.mcap', 'rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 5000
+        assert len(summary.chunk_indexes) > 5  # chunked and indexed
+        assert {c.compression for c in summary.chunk_indexes} == {
+            '' if compression == 'none' else compression}
+        channel = next(iter(summary.channels.values()))
+        assert channel.message_encoding == 'cdr' and channel.metadata['topic_type_hash']
+        schema = next(iter(summary.schemas.values()))
+        assert (schema.name, schema.encoding) == (FLOAT64, 'ros2msg')
+    data = read_topic(bag, 'displacement')
+    np.testing.assert_array_equal(data.values, values)
+    assert data.times_ns[1] - data.times_ns[0] == 1_000_000
+
+
+def test_nested_definitions_decode(tmp_path):
+    bag = tmp_path / 'events'
+    msgtype = 'rcl_interfaces/msg/ParameterEvent'
+    event = ParameterEvent(node='/piezo_stage', changed_parameters=[
+        Parameter(name='alpha', value=ParameterValue(type=3, double_value=0.4))])
+    definition = message_definition(msgtype)
+    assert '=' * 80 + '\nMSG: rcl_interfaces/msg/ParameterValue\n' in definition
+    with BagWriter(bag) as w:
+        w.add_topic('/parameter_events', msgtype, definition)
+        w.write('/parameter_events', serialize_message(event), T0)
+    [(_, decoded)] = mcap_messages(bag / 'events_0.mcap')['/parameter_events']
+    assert decoded.changed_parameters[0].value.double_value == 0.4
+    # rosbags stumbles over Fast-CDR's padding of empty int64[] (ros2/rosbag2#1025), so it
+    # checks the nested definitions on a type without them
+    diag_type = 'diagnostic_msgs/msg/DiagnosticArray'
+    array = DiagnosticArray(status=[DiagnosticStatus(name='stage', values=[
+        KeyValue(key='ticks', value='7')])])
+    with BagWriter(tmp_path / 'diag') as w:
+        w.add_topic('/diagnostics', diag_type, message_definition(diag_type))
+        w.write('/diagnostics', serialize_message(array), T0)
+    [(_, decoded)] = rosbags_messages(tmp_path / 'diag')['/diagnostics']
+    assert decoded.status[0].values[0].value == '7'
+
+
+def test_existing_path_refused_and_untouched(tmp_path):
+    bag = tmp_path / 'taken'
+    bag.mkdir()
+    (bag / 'keep.txt').write_text('precious')
+    with pytest.raises(BagError, match='exists already, not overwriting'):
+        BagWriter(bag).open()
+    assert (bag / 'keep.txt').read_text() == 'precious' and len(list(bag.iterdir())) == 1
+    blocker = tmp_path / 'file'
+    blocker.write_text('')
+    with pytest.raises(BagError, match='cannot create bag directory'):
+        BagWriter(blocker / 'bag').open()
+
+
+@pytest.mark.parametrize('split', [{'max_bag_size_bytes': 20_000},
+                                   {'max_bag_duration_s': 0.7}])
+def test_split_loses_nothing(tmp_path, split):
+    bag = tmp_path / 'split'
+    n = 5000
+    with BagWriter(bag, chunk_size_bytes=2048, **split) as w:
+        w.add_topic('/voltage', FLOAT64, message_definition(FLOAT64))
+        w.add_metadata('provenance', {'who': 'test'})
+        write_numbers(w, '/voltage', np.arange(n, dtype=float))
+    files = sorted(bag.glob('*.mcap'))
+    assert len(files) >= 3
+    per_file = [[m.data for _, m in mcap_messages(f)['/voltage']] for f in files]
+    assert sum(per_file, []) == list(range(n))  # each once, in order, across the splits
+    if 'max_bag_size_bytes' in split:
+        assert all(f.stat().st_size <= 20_000 + 4096 for f in files[:-1])
+    assert [m.data for _, m in rosbags_messages(bag)['/voltage']] == list(range(n))
+    for f in files:
+        with open(f, 'rb') as stream:
+            assert 'provenance' in {r.name for r in make_reader(stream).iter_metadata()}
+
+
+def test_killed_writer_leaves_recoverable_chunks(tmp_path):
+    bag = tmp_path / 'killed'
+    w = BagWriter(bag, chunk_size_bytes=1 << 30)
+    w.open()
+    w.add_topic('/voltage', FLOAT64, message_definition(FLOAT64))
+    write_numbers(w, '/voltage', range(300))
+    w.flush()  # what a flush interval guarantees
+    write_numbers(w, '/voltage', range(300, 350), t0=T0 + 300_000_000)
+    snapshot = tmp_path / 'snapshot'  # the directory as a SIGKILL would leave it
+    shutil.copytree(bag, snapshot)
+    w.close()
+    meta = yaml.safe_load((snapshot / 'metadata.yaml').read_text())
+    assert meta['rosbag2_bagfile_information']['message_count'] == 300
+    counts = recover_bag(snapshot, tmp_path / 'recovered')
+    assert counts == {'/voltage': 300}
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/voltage']]
+    assert values == list(range(300))
+    with pytest.raises(BagError, match='exists already'):
+        recover_bag(snapshot, tmp_path / 'recovered')
+
+
+def test_read_topic_errors(tmp_path):
+    bag = tmp_path / 'b'
+    with BagWriter(bag) as w:
+        w.add_topic('/v', FLOAT64, message_definition(FLOAT64))
+        write_numbers(w, '/v', [1.0])
+        with pytest.raises(BagError, match='was not added'):
+            w.write('/other', cdr_float64(1.0), T0)
+    with pytest.raises(BagError, match='no messages on /missing'):
+        read_topic(bag, 'missing')
+    with pytest.raises(BagError, match='compression must be one of'):
+        BagWriter(tmp_path / 'c', compression='gzip')
