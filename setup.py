@@ -25,6 +25,7 @@ setup(
         'console_scripts': [
             'piezo_stage = piezo_ros.nodes.stage:main',
             'piezo_waveform = piezo_ros.nodes.waveform:main',
+            'piezo_recorder = piezo_ros.nodes.recorder:main',
         ],
     },
 )

@@ -10,7 +10,7 @@ from pathlib import Path
 from catkin_pkg.package import parse_package
 
 REPO = Path(__file__).resolve().parents[1]
-EXECUTABLES = ('piezo_stage', 'piezo_waveform')
+EXECUTABLES = ('piezo_stage', 'piezo_waveform', 'piezo_recorder')
 
 
 def test_package_xml_is_valid_format_3():

@@ -10,22 +10,33 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
+from piezo_ros.core.bag import BagError
 from piezo_ros.core.params import ParameterError
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Spin the node made by factory until Ctrl-C, SIGTERM or an external shutdown.
+    """Spin the node made by factory until Ctrl-C, SIGTERM, an external shutdown or,
+    for a node with a `finished` future, its completion; then destroy it.
 
-    Invalid start-up parameters end the process with status 2 and one log line.
+    Invalid start-up parameters (or a refused bag path) end the process with status 2
+    and one log line.
     """
     rclpy.init(args=args)
+    node = None
     try:
         try:
             node = factory()
         except (ParameterError, ParameterException) as exc:
             rclpy.logging.get_logger(name).fatal(f'invalid parameters: {exc}')
             sys.exit(2)
-        rclpy.spin(node)
+        except BagError as exc:
+            rclpy.logging.get_logger(name).fatal(f'cannot record: {exc}')
+            sys.exit(2)
+        finished = getattr(node, 'finished', None)
+        if finished is None:
+            rclpy.spin(node)
+        else:
+            rclpy.spin_until_future_complete(node, finished)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _rclpy.RCLError:
@@ -33,4 +44,6 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -
             raise
         # a signal shut the context down while a callback was publishing: a normal end
     finally:
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()

@@ -4,9 +4,11 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Any
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
@@ -57,6 +59,7 @@ class WaveformNode(Node):
         guard(self, [name for name, _, _ in PARAMETERS], _check)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._start_ns: int | None = None
+        self.finished = Future()  # completed after the last cycle when exit_when_done is set
         self._playing, self._finished = bool(values['autostart']), False
         self._pub_done.publish(Bool(data=False))
         self._timer = self.create_timer(1.0 / rate_hz, self._on_tick)
@@ -95,8 +98,8 @@ class WaveformNode(Node):
             f'{w.shape} done after {w.cycles} cycle(s), holding {w.final_value} V')
         if self.get_parameter('exit_when_done').value:
             for pub in (self._pub, self._pub_done):
-                pub.wait_for_all_acked()
-            self.context.try_shutdown()
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+            self.finished.set_result(True)
 
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._start_ns, self._playing, self._finished = None, True, False

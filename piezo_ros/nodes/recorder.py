@@ -1,0 +1,253 @@
+"""The recorder node: serialized messages from DDS into a rosbag2 MCAP bag."""
+from __future__ import annotations
+
+import importlib
+import json
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration, Infinite
+from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from std_srvs.srv import Trigger
+
+from piezo_ros.core.bag import BagError, BagWriter, message_definition
+from piezo_ros.core.bag.metadata import qos_yaml
+from piezo_ros.nodes.params import declare
+from piezo_ros.nodes.spin import run
+
+DEFAULT_TOPICS = ['voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done']
+
+
+def _ro(description: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=True)
+
+
+PARAMETERS = (
+    ('output', '', _ro('bag directory to create; empty: runs/piezo_<date>-<time>')),
+    ('topics', DEFAULT_TOPICS, _ro('topics to record (relative names follow the namespace)')),
+    ('all_topics', False, _ro('record every topic, following new ones as they appear')),
+    ('duration_s', 0.0, _ro('stop after this long [s]; 0 = until stopped')),
+    ('max_bag_size_bytes', 0, _ro('split to a new file at this size; 0 = never')),
+    ('max_bag_duration_s', 0.0, _ro('split to a new file after this long [s]; 0 = never')),
+    ('compression', 'zstd', _ro('chunk compression: zstd, lz4 or none')),
+    ('flush_interval_s', 0.5, _ro('write the open chunk at least this often [s]')),
+    ('qos_depth', 5000, _ro('subscription queue depth per topic')),
+    ('provenance_nodes', ['piezo_stage', 'piezo_waveform'],
+     _ro('nodes whose parameters go into the bag as metadata')),
+    ('discovery_period_s', 0.1, _ro('how often to look for the topics to record [s]')),
+)
+INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+
+
+def qos_dict(qos: QoSProfile) -> dict[str, Any]:
+    """A QoS profile as rosbag2 writes it into offered_qos_profiles (numeric policies)."""
+    def duration(d: Duration) -> dict[str, int]:
+        if d.nanoseconds <= 0 or d.nanoseconds >= Infinite.nanoseconds:
+            return dict(INFINITE)  # 0 is the default, which for these policies is infinite
+        sec, nsec = divmod(d.nanoseconds, 1_000_000_000)
+        return {'sec': sec, 'nsec': nsec}
+    return {'history': int(qos.history), 'depth': qos.depth,
+            'reliability': int(qos.reliability), 'durability': int(qos.durability),
+            'deadline': duration(qos.deadline), 'lifespan': duration(qos.lifespan),
+            'liveliness': int(qos.liveliness),
+            'liveliness_lease_duration': duration(qos.liveliness_lease_duration),
+            'avoid_ros_namespace_conventions': qos.avoid_ros_namespace_conventions}
+
+
+def _message_class(msgtype: str):
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class RecorderNode(Node):
+    """Records topics as received serialized bytes, log time = receive time on the node clock."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('piezo_recorder', **kwargs)
+        self._p = declare(self, PARAMETERS)
+        output = self._p['output'] or time.strftime('runs/piezo_%Y_%m_%d-%H_%M_%S')
+        self.finished = Future()
+        self._writer = BagWriter(
+            Path(output), compression=self._p['compression'],
+            flush_interval_s=self._p['flush_interval_s'],
+            max_bag_size_bytes=self._p['max_bag_size_bytes'],
+            max_bag_duration_s=self._p['max_bag_duration_s'])
+        self._writer.open()  # BagError (existing path, ...) ends start-up with its message
+        self._wanted = {self.resolve_topic_name(t) for t in self._p['topics']}
+        self._subs: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        self._received: dict[str, int] = {}
+        self._param_clients = {name: AsyncParameterClient(self, name)
+                         for name in self._p['provenance_nodes']}
+        self._provenance_pending: set[str] = set(self._param_clients)
+        self._provenance_stored: set[str] = set()
+        self._writer.add_metadata('piezo_recorder', {
+            'host': socket.gethostname(), 'started_ns': str(self.get_clock().now().nanoseconds),
+            'parameters': json.dumps(self._p)})
+        self.create_service(Trigger, 'stop', self._on_stop)
+        self._discover()
+        self.create_timer(self._p['discovery_period_s'], self._discover)
+        self.create_timer(min(0.1, self._p['flush_interval_s'] / 2), self._flush)
+        if self._p['duration_s'] > 0.0:
+            self._stop_timer = self.create_timer(self._p['duration_s'], self.close)
+        self.get_logger().info(f'recording to {self._writer.path}')
+
+    @property
+    def bag_path(self) -> Path:
+        """The bag directory."""
+        return self._writer.path
+
+    @property
+    def received(self) -> dict[str, int]:
+        """Messages received (and written) per topic."""
+        return dict(self._received)
+
+    @property
+    def provenance(self) -> set[str]:
+        """Nodes whose parameters are in the bag."""
+        return set(self._provenance_stored)
+
+    @property
+    def recording(self) -> set[str]:
+        """Topics subscribed to so far."""
+        return set(self._subs)
+
+    def close(self) -> None:
+        """Finish the bag, log the counts per topic and complete `finished`; idempotent."""
+        if self.finished.done():
+            return
+        for topic, sub in self._subs.items():
+            self._write_queued(topic, sub, None)
+        try:
+            self._writer.close()
+        except OSError as exc:
+            self.get_logger().error(f'closing {self._writer.path} failed: {exc}')
+        counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._received.items())) or 'none'
+        self.get_logger().info(f'closed {self._writer.path}; messages per topic: {counts}')
+        self.finished.set_result(dict(self._received))
+
+    def destroy_node(self) -> None:
+        """Close the bag first: a shutdown by signal or by the caller keeps the recording."""
+        self.close()
+        super().destroy_node()
+
+    def _discover(self) -> None:
+        if self.finished.done():
+            return
+        for topic, types in self.get_topic_names_and_types():
+            wanted = topic in self._wanted or (self._p['all_topics'] and '/_' not in topic)
+            if wanted and topic not in self._subs and topic not in self._skipped:
+                self._subscribe(topic, types[0])
+        for name in list(self._provenance_pending):
+            if self._param_clients[name].services_are_ready():
+                self._provenance_pending.discard(name)
+                self._request_parameters(name)
+
+    def _subscribe(self, topic: str, msgtype: str) -> None:
+        publishers = self.get_publishers_info_by_topic(topic)
+        if not publishers:
+            return
+        try:
+            msg_class = _message_class(msgtype)
+            definition = message_definition(msgtype)
+        except (ImportError, AttributeError, ValueError, BagError) as exc:
+            self._skipped.add(topic)
+            self.get_logger().warning(f'not recording {topic} ({msgtype}): {exc}')
+            return
+        offered = [p.qos_profile for p in publishers]
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self._p['qos_depth'],
+            reliability=ReliabilityPolicy.BEST_EFFORT if any(
+                q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
+            else ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if all(
+                q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+            else DurabilityPolicy.VOLATILE)
+        self._writer.add_topic(topic, msgtype, definition, qos_yaml([qos_dict(q) for q in offered]),
+                               str(publishers[0].topic_type_hash))
+        self._received[topic] = 0
+        holder: dict[str, Any] = {}
+        holder['sub'] = self.create_subscription(
+            msg_class, topic, lambda data: self._on_message(topic, holder['sub'], data), qos,
+            raw=True)
+        self._subs[topic] = holder['sub']
+        self.get_logger().info(f'recording {topic} ({msgtype})')
+
+    def _on_message(self, topic: str, sub, data: bytes) -> None:
+        if not self.finished.done() and not self._write_queued(topic, sub, data):
+            self.close()
+
+    def _write_queued(self, topic: str, sub, data: bytes | None) -> bool:
+        """Write data and every message already queued on sub (one wake-up, many takes).
+
+        Returns False if writing failed (the error is logged).
+        """
+        clock = self.get_clock()
+        try:
+            while True:
+                if data is not None:
+                    self._writer.write(topic, data, clock.now().nanoseconds)
+                    self._received[topic] += 1
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    return True
+                data = taken[0]
+        except (OSError, BagError) as exc:
+            self.get_logger().error(f'writing {topic} to {self._writer.path} failed: {exc}; '
+                                    'stopping the recording, the bag keeps what came before')
+            return False
+        except (InvalidHandle, _rclpy.RCLError):
+            return True  # the subscription is gone: nothing more to take
+
+    def _flush(self) -> None:
+        if self.finished.done():
+            return
+        try:
+            self._writer.flush_if_due()
+        except (OSError, BagError) as exc:
+            self.get_logger().error(f'flushing {self._writer.path} failed: {exc}; stopping')
+            self.close()
+
+    def _request_parameters(self, name: str) -> None:
+        client = self._param_clients[name]
+
+        def got_names(future: Future) -> None:
+            names = future.result().result.names
+            client.get_parameters(names).add_done_callback(
+                lambda f: self._store_parameters(name, names, f))
+
+        client.list_parameters().add_done_callback(got_names)
+
+    def _store_parameters(self, name: str, names: list[str], future: Future) -> None:
+        if self.finished.done():
+            return
+        values = {n: json.dumps(parameter_value_to_python(v))
+                  for n, v in zip(names, future.result().values)}
+        self._writer.add_metadata(f'parameters:{name}', values)
+        self._provenance_stored.add(name)
+        self.get_logger().info(f'stored the {len(values)} parameters of {name}')
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.close()
+        response.success = True
+        response.message = f'closed {self._writer.path}: {sum(self._received.values())} messages'
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of `piezo_recorder`."""
+    run('piezo_recorder', RecorderNode, args)
+
+
+if __name__ == '__main__':
+    main()

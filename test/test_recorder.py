@@ -1,0 +1,225 @@
+"""The recorder over real DDS: in-process graphs and as a killed or stopped process."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from bags import mcap_messages, rosbags_messages
+from mcap.reader import make_reader
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from ros_helpers import graph
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from piezo_ros.core.bag import BagError, read_topic, recover_bag
+from piezo_ros.nodes.recorder import RecorderNode
+from piezo_ros.nodes.stage import PiezoStageNode
+from piezo_ros.nodes.waveform import WaveformNode
+
+REPO = Path(__file__).resolve().parents[1]
+KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def meta(bag: Path) -> dict:
+    return yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+
+
+def counts_in_metadata(bag: Path) -> dict[str, int]:
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in meta(bag)['topics_with_message_count']}
+
+
+def recorder(g, bag: Path, **params) -> RecorderNode:
+    overrides = [Parameter('output', value=str(bag))]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    return g.add(RecorderNode(context=g.context, parameter_overrides=overrides))
+
+
+def test_records_stage_and_waveform_with_provenance(tmp_path):
+    bag = tmp_path / 'run'
+    topics = ['voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done',
+              '/parameter_events']
+    with graph() as g:
+        rate = [Parameter('rate_hz', value=200.0)]
+        stage = g.add(PiezoStageNode(context=g.context, parameter_overrides=rate))
+        wave = g.add(WaveformNode(context=g.context, parameter_overrides=rate + [
+            Parameter('autostart', value=False), Parameter('cycles', value=1),
+            Parameter('frequency_hz', value=2.0)]))
+        rec = recorder(g, bag, topics=topics)
+        g.wait_for(lambda: rec.recording >= {'/voltage', '/displacement', '/hysteresis',
+                                             '/applied_voltage', '/parameter_events'},
+                   what='recorder subscriptions')
+        g.wait_for(lambda: rec.provenance == {'piezo_stage', 'piezo_waveform'},
+                   what='provenance records')
+        probe = g.add(Node('rec_probe', context=g.context))
+        client = AsyncParameterClient(probe, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=5.0)
+        g.wait_future(client.set_parameters([Parameter('alpha', value=0.39)]))
+        start = probe.create_client(Trigger, 'start')
+        assert start.wait_for_service(timeout_sec=5.0)
+        g.wait_future(start.call_async(Trigger.Request()))
+        g.wait_for(lambda: wave.done, what='one waveform cycle')
+        g.wait_for(lambda: rec.received.get('/waveform_done', 0) >= 1, what='done signal')
+        rec.close()
+        received = rec.received
+        del stage
+    assert counts_in_metadata(bag) == received
+    assert received['/voltage'] >= 100  # 0.5 s at 200 Hz, then the final value
+    via_rosbags = rosbags_messages(bag)
+    assert {t: len(v) for t, v in via_rosbags.items() if t != '/parameter_events'} == {
+        t: n for t, n in received.items() if t != '/parameter_events'}
+    via_mcap = mcap_messages(bag / 'run_0.mcap')
+    assert {t: len(v) for t, v in via_mcap.items()} == received
+    events = [m for _, m in via_mcap['/parameter_events'] if m.node == '/piezo_stage']
+    assert any(p.name == 'alpha' and p.value.double_value == 0.39
+               for e in events for p in e.changed_parameters)
+    volts = read_topic(bag, 'voltage')
+    assert volts.values.max() == pytest.approx(80.0, abs=2.0) and volts.values[-1] == 0.0
+    with open(bag / 'run_0.mcap', 'rb') as f:
+        records = {r.name: r.metadata for r in make_reader(f).iter_metadata()}
+    assert records['parameters:piezo_stage']['alpha'] == '0.38'  # as at the start
+    assert records['parameters:piezo_waveform']['cycles'] == '1'
+    assert 'piezo_recorder' in records
+    assert meta(bag)['topics_with_message_count'][0]['topic_metadata']['type_description_hash'] \
+        .startswith('RIHS01_')
+
+
+def test_existing_output_refused_and_left_intact(tmp_path):
+    bag = tmp_path / 'taken'
+    bag.mkdir()
+    (bag / 'metadata.yaml').write_text('precious')
+    with graph() as g:
+        with pytest.raises(BagError, match='exists already, not overwriting'):
+            RecorderNode(context=g.context,
+                         parameter_overrides=[Parameter('output', value=str(bag))])
+    assert (bag / 'metadata.yaml').read_text() == 'precious'
+    proc = subprocess.run([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
+                           '-p', f'output:={bag}'], capture_output=True, text=True, timeout=60,
+                          cwd=REPO)
+    assert proc.returncode == 2 and 'exists already, not overwriting' in proc.stderr
+    blocked = tmp_path / 'file'
+    blocked.write_text('')
+    proc = subprocess.run([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
+                           '-p', f'output:={blocked}/bag'], capture_output=True, text=True,
+                          timeout=60, cwd=REPO)
+    assert proc.returncode == 2 and 'cannot create bag directory' in proc.stderr
+
+
+def test_split_by_size_loses_nothing(tmp_path):
+    bag = tmp_path / 'split'
+    n = 3000
+    with graph() as g:
+        rec = recorder(g, bag, topics=['numbers'], max_bag_size_bytes=16_000)
+        node = g.add(Node('numbers_pub', context=g.context))
+        pub = node.create_publisher(Float64, 'numbers', KEEP_ALL)
+        g.wait_for(lambda: pub.get_subscription_count() > 0 and '/numbers' in rec.recording,
+                   what='recorder')
+        for i in range(n):
+            pub.publish(Float64(data=float(i)))
+        g.wait_for(lambda: rec.received.get('/numbers') == n, what=f'{n} messages')
+        rec.close()
+    files = sorted(bag.glob('*.mcap'))
+    assert len(files) >= 2
+    assert [m.data for _, m in rosbags_messages(bag)['/numbers']] == [float(i) for i in range(n)]
+
+
+class RecorderProcess:
+    """`piezo_recorder` as a subprocess, fed by a KEEP_ALL reliable publisher in the test."""
+
+    def __init__(self, g, bag: Path, *params: str) -> None:
+        args = [sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args', '-p',
+                f'output:={bag}', '-p', 'topics:=[flood]', *params]
+        self.proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+        self.node = g.add(Node('flood_pub', context=g.context))
+        self.pub = self.node.create_publisher(Float64, 'flood', KEEP_ALL)
+        self.g = g
+
+    def wait_subscribed(self) -> None:
+        def up() -> bool:
+            assert self.proc.poll() is None, self.proc.stdout.read()
+            return self.pub.get_subscription_count() > 0
+        self.g.wait_for(up, timeout_s=30.0, what='recorder process')
+        # the recorder subscribes after discovering the publisher; its reader is now matched
+
+    def publish(self, n: int, rate_hz: float | None = None) -> None:
+        start = time.perf_counter()
+        for i in range(n):
+            if rate_hz:
+                while time.perf_counter() - start < i / rate_hz:
+                    pass
+            self.pub.publish(Float64(data=float(i)))
+        assert self.pub.wait_for_all_acked()
+
+    def stop(self, sig: int) -> str:
+        self.proc.send_signal(sig)
+        out, _ = self.proc.communicate(timeout=30)
+        return out
+
+    def kill_if_running(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT])
+def test_signal_gives_a_complete_bag(tmp_path, sig):
+    bag = tmp_path / 'stopped'
+    with graph() as g:
+        rec = RecorderProcess(g, bag)
+        try:
+            rec.wait_subscribed()
+            rec.publish(2000)
+            out = rec.stop(sig)
+        finally:
+            rec.kill_if_running()
+    assert rec.proc.returncode == 0, out
+    assert 'messages per topic: /flood: 2000' in out
+    assert counts_in_metadata(bag) == {'/flood': 2000}
+    assert [m.data for _, m in rosbags_messages(bag)['/flood']] == [float(i) for i in range(2000)]
+
+
+def test_sigkill_leaves_readable_chunks_and_recovers(tmp_path):
+    bag = tmp_path / 'killed'
+    with graph() as g:
+        rec = RecorderProcess(g, bag, '-p', 'flush_interval_s:=0.2')
+        try:
+            rec.wait_subscribed()
+            rec.publish(1000)
+            g.wait_for(lambda: meta(bag)['message_count'] == 1000, what='a flush of all 1000')
+            rec.publish(50)  # into the open chunk: what a kill may lose
+            rec.proc.kill()
+            rec.proc.wait()
+        finally:
+            rec.kill_if_running()
+    assert rec.proc.returncode == -signal.SIGKILL
+    counts = recover_bag(bag, tmp_path / 'recovered')
+    assert 1000 <= counts['/flood'] <= 1050
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/flood']]
+    assert values[:1000] == [float(i) for i in range(1000)]
+
+
+def test_flood_10khz_for_5s_recorded_without_loss(tmp_path):
+    bag = tmp_path / 'flood'
+    n = 50_000
+    with graph() as g:
+        rec = RecorderProcess(g, bag)
+        try:
+            rec.wait_subscribed()
+            rec.publish(n, rate_hz=10_000.0)
+            out = rec.stop(signal.SIGINT)
+        finally:
+            rec.kill_if_running()
+    assert f'/flood: {n}' in out, out
+    assert counts_in_metadata(bag) == {'/flood': n}
+    data = read_topic(bag, 'flood')
+    assert data.values.tolist() == [float(i) for i in range(n)]
