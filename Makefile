@@ -8,6 +8,8 @@ SOURCES := $(shell find piezo_ros config resource -type f -not -name '*.pyc') se
 export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 PYTEST_ARGS ?=
+OUT ?= runs/demo
+AMPLITUDES := 80 90 100
 
 .PHONY: venv test demo bench clean
 
@@ -28,6 +30,17 @@ $(PKG_STAMP): $(DEPS_STAMP) $(SOURCES)
 
 test: venv
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# the paper's experiments through the real nodes as processes, then figures and a results table
+demo: venv
+	@if [ -e "$(OUT)" ]; then echo "make demo: $(OUT) exists already, not overwriting; remove it or use make demo OUT=another/dir"; exit 1; fi
+	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \
+	for a in $(AMPLITUDES); do \
+		$(BIN)/piezo_experiment --amplitude $$a --frequency-hz 1 --cycles 5 --rate-hz 1000 \
+			--out $(OUT)/triangle_$${a}V_1Hz || exit 1; \
+	done
+	$(BIN)/piezo_report $(foreach a,$(AMPLITUDES),$(OUT)/triangle_$(a)V_1Hz) --out $(OUT)
+	@echo "make demo: bags, figures (PNG), results.md and results.csv are in $(OUT)"
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache

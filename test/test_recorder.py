@@ -204,6 +204,9 @@ def test_sigkill_leaves_readable_chunks_and_recovers(tmp_path):
     assert rec.proc.returncode == -signal.SIGKILL
     counts = recover_bag(bag, tmp_path / 'recovered')
     assert 1000 <= counts['/flood'] <= 1050
+    cli = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.bag_recover', str(bag),
+                          str(tmp_path / 'again')], capture_output=True, text=True, cwd=REPO)
+    assert cli.returncode == 0 and f"/flood: {counts['/flood']} messages" in cli.stdout
     values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/flood']]
     assert values[:1000] == [float(i) for i in range(1000)]
 
@@ -223,3 +226,31 @@ def test_flood_10khz_for_5s_recorded_without_loss(tmp_path):
     assert counts_in_metadata(bag) == {'/flood': n}
     data = read_topic(bag, 'flood')
     assert data.values.tolist() == [float(i) for i in range(n)]
+
+
+def test_all_topics_follows_new_topics_and_stop_service_closes(tmp_path):
+    bag = tmp_path / 'all'
+    with graph() as g:
+        rec = recorder(g, bag, all_topics=True)
+        node = g.add(Node('late_pub', context=g.context))
+        pub = node.create_publisher(Float64, 'appears_later', KEEP_ALL)
+        g.wait_for(lambda: '/appears_later' in rec.recording, what='the new topic followed')
+        for i in range(10):
+            pub.publish(Float64(data=float(i)))
+        g.wait_for(lambda: rec.received['/appears_later'] == 10, what='10 messages')
+        stop = node.create_client(Trigger, 'stop')
+        assert stop.wait_for_service(timeout_sec=5.0)
+        response = g.wait_future(stop.call_async(Trigger.Request()))
+        assert response.success and rec.finished.done()
+    assert read_topic(bag, 'appears_later').values.tolist() == [float(i) for i in range(10)]
+    assert '/rosout' in counts_in_metadata(bag)
+
+
+def test_duration_ends_the_recording(tmp_path):
+    bag = tmp_path / 'timed'
+    with graph() as g:
+        rec = recorder(g, bag, duration_s=0.3)
+        g.wait_for(rec.finished.done, what='duration_s to pass')
+    assert (bag / 'metadata.yaml').is_file() and (bag / 'timed_0.mcap').is_file()
+    with open(bag / 'timed_0.mcap', 'rb') as f:
+        assert make_reader(f).get_summary() is not None  # closed properly, with a summary

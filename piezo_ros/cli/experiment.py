@@ -1,0 +1,145 @@
+"""`piezo_experiment`: one triangle experiment through the real nodes, as separate processes."""
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from piezo_ros.core.experiment import TAIL_S
+from piezo_ros.nodes.waveform import DONE_QOS
+
+TOPICS = ('voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done')
+
+
+class ExperimentError(RuntimeError):
+    """The experiment could not be run; the message says which step failed."""
+
+
+class Experiment:
+    """Starts recorder, stage and waveform, plays the waveform, closes the bag."""
+
+    def __init__(self, out: Path, amplitude: float, frequency_hz: float, cycles: int,
+                 rate_hz: float, log_dir: Path) -> None:
+        if out.exists():
+            raise ExperimentError(f'{out} exists already, not overwriting')
+        self.out, self.log_dir = out, log_dir
+        self.nodes = {
+            'recorder': ['piezo_ros.nodes.recorder', '-p', f'output:={out}',
+                         '-p', f'topics:=[{",".join(TOPICS)}]'],
+            'stage': ['piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}'],
+            'waveform': ['piezo_ros.nodes.waveform', '-p', 'shape:=triangle',
+                         '-p', f'amplitude:={float(amplitude)}',
+                         '-p', f'frequency_hz:={float(frequency_hz)}', '-p', f'cycles:={cycles}',
+                         '-p', f'rate_hz:={rate_hz}', '-p', 'autostart:=false',
+                         '-p', 'exit_when_done:=true'],
+        }
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.timeout_s = 30.0 + cycles / frequency_hz
+
+    def run(self) -> Path:
+        """Run it and return the bag directory."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        context = Context()
+        rclpy.init(context=context)
+        try:
+            node = Node('piezo_experiment', context=context)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            self._executor = executor
+            return self._run(node)
+        finally:
+            self._stop_all()
+            rclpy.try_shutdown(context=context)
+
+    def _run(self, node: Node) -> Path:
+        for name, (module, *params) in self.nodes.items():
+            log = open(self.log_dir / f'{self.out.name}_{name}.log', 'w')
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, '-m', module, '--ros-args', *params],
+                stdout=log, stderr=subprocess.STDOUT)
+        start = node.create_client(Trigger, 'start')
+        stop = node.create_client(Trigger, 'stop')
+        done: list[bool] = []
+        node.create_subscription(Bool, 'waveform_done', lambda m: done.append(m.data), DONE_QOS)
+
+        def recorder_ready() -> bool:
+            return all(any(i.node_name == 'piezo_recorder'
+                           for i in node.get_subscriptions_info_by_topic(node.resolve_topic_name(t)))
+                       for t in TOPICS)
+
+        self._wait(lambda: start.service_is_ready() and stop.service_is_ready()
+                   and recorder_ready(), 'the nodes to start and the recorder to subscribe')
+        self._call(start, 'start the waveform')
+        self._wait(lambda: done and done[-1], 'the waveform to finish', self.timeout_s)
+        tail_end = time.monotonic() + TAIL_S  # record the stage settling after the last cycle
+        self._wait(lambda: time.monotonic() >= tail_end, 'the tail')
+        self._call(stop, 'close the bag')
+        for name in ('recorder', 'waveform'):
+            if self.procs[name].wait(timeout=20) != 0:
+                raise ExperimentError(f'{name} exited with {self.procs[name].returncode}; '
+                                      f'see {self.log_dir}')
+        return self.out
+
+    def _wait(self, condition: Callable[[], bool], what: str, timeout_s: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            for name, proc in self.procs.items():
+                if proc.poll() is not None and not (name == 'waveform' and proc.returncode == 0):
+                    raise ExperimentError(f'{name} exited ({proc.returncode}) while waiting '
+                                          f'for {what}; see {self.log_dir}')
+            if time.monotonic() > deadline:
+                raise ExperimentError(f'timed out after {timeout_s:g} s waiting for {what}')
+            self._executor.spin_once(timeout_sec=0.01)
+
+    def _call(self, client, what: str) -> None:
+        future = client.call_async(Trigger.Request())
+        self._wait(future.done, what)
+        if not future.result().success:
+            raise ExperimentError(f'could not {what}: {future.result().message}')
+
+    def _stop_all(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.split(':', 1)[1].strip())
+    parser.add_argument('--amplitude', type=float, default=80.0, help='triangle peak [V]')
+    parser.add_argument('--frequency-hz', type=float, default=1.0)
+    parser.add_argument('--cycles', type=int, default=5)
+    parser.add_argument('--rate-hz', type=float, default=1000.0, help='stage and waveform rate')
+    parser.add_argument('--out', type=Path, required=True, help='bag directory to create')
+    parser.add_argument('--log-dir', type=Path, help='node logs (default: OUT/../logs)')
+    args = parser.parse_args(argv)
+    try:
+        bag = Experiment(args.out, args.amplitude, args.frequency_hz, args.cycles, args.rate_hz,
+                         args.log_dir or args.out.parent / 'logs').run()
+    except ExperimentError as exc:
+        print(f'piezo_experiment: {exc}', file=sys.stderr)
+        return 1
+    print(f'piezo_experiment: {args.amplitude:g} V, {args.frequency_hz:g} Hz, '
+          f'{args.cycles} cycle(s) recorded in {bag}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
