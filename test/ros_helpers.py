@@ -1,6 +1,7 @@
 """Launch-free helpers: a private rclpy context, an executor, and waiting on conditions."""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -8,6 +9,7 @@ from contextlib import contextmanager
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 
@@ -27,7 +29,11 @@ class Graph:
 
     def __init__(self, context: Context) -> None:
         self.context = context
-        self.executor = SingleThreadedExecutor(context=context)
+        # the nodes' own default; PIEZO_TEST_EXECUTOR=single runs the suite on the other one
+        if os.environ.get('PIEZO_TEST_EXECUTOR', 'events') == 'events':
+            self.executor = EventsExecutor(context=context)
+        else:
+            self.executor = SingleThreadedExecutor(context=context)
         self.nodes: list[Node] = []
 
     def add(self, node: Node) -> Node:

@@ -115,3 +115,14 @@ def test_simulate_rejects_bad_input():
         simulate([0.0, math.nan], 1e-3)
     with pytest.raises(ParameterError, match='dt'):
         simulate([0.0], 0.0)
+
+
+@pytest.mark.parametrize('n', [2, 3, 7, 64, 1000, 123457])
+def test_multi_step_map_equals_one_long_step(n):
+    from piezo_ros.core.discretize import power, zoh
+    p = StageParams()
+    got, want = power(zoh(p.m, p.b, p.k, 1e-4), n), zoh(p.m, p.b, p.k, 1e-4 * n)
+    typical = [zoh(p.m, p.b, p.k, dt) for dt in (1e-4, 1e-3, 1e-2)]  # each entry's magnitude
+    for i, name in enumerate(got._fields):
+        scale = max(abs(z[i]) for z in typical)
+        assert got[i] == pytest.approx(want[i], rel=1e-9, abs=1e-12 * scale), name

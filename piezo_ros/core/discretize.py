@@ -30,3 +30,25 @@ def zoh(m: float, b: float, k: float, dt: float) -> Zoh:
     e = expm(aug)
     return Zoh(float(e[0, 0]), float(e[0, 1]), float(e[1, 0]), float(e[1, 1]),
                float(e[0, 2]), float(e[1, 2]))
+
+
+def compose(first: Zoh, then: Zoh) -> Zoh:
+    """The map of `first` followed by `then` (both with the same held force)."""
+    a, b = first, then
+    return Zoh(b.p00 * a.p00 + b.p01 * a.p10, b.p00 * a.p01 + b.p01 * a.p11,
+               b.p10 * a.p00 + b.p11 * a.p10, b.p10 * a.p01 + b.p11 * a.p11,
+               b.p00 * a.g0 + b.p01 * a.g1 + b.g0, b.p10 * a.g0 + b.p11 * a.g1 + b.g1)
+
+
+def power(step: Zoh, n: int) -> Zoh:
+    """n steps of a held force in one map, by binary powering (O(log n), no expm)."""
+    result, base = None, step
+    while n:
+        if n & 1:
+            result = base if result is None else compose(result, base)
+        n >>= 1
+        if n:
+            base = compose(base, base)
+    if result is None:
+        raise ValueError('power needs n >= 1')
+    return result

@@ -6,12 +6,26 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from piezo_ros.core.bag import BagError
 from piezo_ros.core.params import ParameterError
+
+
+EXECUTORS = ('events', 'single')
+
+
+def make_executor(node: Node) -> Executor:
+    """The executor named by the node's `executor` parameter, if it has one; else events.
+
+    rclpy's EventsExecutor needs about half the CPU of the SingleThreadedExecutor
+    per timer tick (see benchmarks/), which is what keeps a 1 kHz node on time.
+    """
+    kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'events'
+    return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> None:
@@ -32,11 +46,13 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -
         except BagError as exc:
             rclpy.logging.get_logger(name).fatal(f'cannot record: {exc}')
             sys.exit(2)
+        executor = make_executor(node)
+        executor.add_node(node)
         finished = getattr(node, 'finished', None)
-        if finished is None:
-            rclpy.spin(node)
-        else:
-            rclpy.spin_until_future_complete(node, finished)
+        # a spin_once loop: EventsExecutor.spin() of Jazzy's rclpy 7.1 neither services
+        # timers reliably nor returns on shutdown
+        while node.context.ok() and not (finished is not None and finished.done()):
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _rclpy.RCLError:

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
@@ -11,10 +12,10 @@ from std_srvs.srv import Trigger
 
 from piezo_ros.core.commands import CommandFilter, Verdict
 from piezo_ros.core.model import PiezoStage
-from piezo_ros.core.params import StageParams, validate_rate
+from piezo_ros.core.params import ParameterError, StageParams, validate_rate
 from piezo_ros.core.runner import StageRunner
 from piezo_ros.nodes.params import declare, describe, guard
-from piezo_ros.nodes.spin import run
+from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
 PHYSICAL = ('m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext')
@@ -31,6 +32,9 @@ PARAMETERS = (
     ('voltage_min', -30.0, describe('lowest voltage the amplifier applies [V]')),
     ('voltage_max', 150.0, describe('highest voltage the amplifier applies [V]')),
 )
+EXECUTOR = ('executor', 'events', ParameterDescriptor(
+    description='executor of the process: events (rclpy EventsExecutor) or single',
+    read_only=True))
 
 
 def _check(values: dict[str, Any]) -> tuple[StageParams, float, CommandFilter]:
@@ -46,6 +50,8 @@ class PiezoStageNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('piezo_stage', **kwargs)
         params, rate_hz, self._filter = _check(declare(self, PARAMETERS))
+        if declare(self, [EXECUTOR])['executor'] not in EXECUTORS:
+            raise ParameterError(f'executor must be one of {", ".join(EXECUTORS)}')
         self._runner = StageRunner(PiezoStage(params, 1.0 / rate_hz), _period_ns(rate_hz))
         self._pub_x = self.create_publisher(Float64, 'displacement', 10)
         self._pub_z = self.create_publisher(Float64, 'hysteresis', 10)
