@@ -117,12 +117,16 @@ def test_simulate_rejects_bad_input():
         simulate([0.0], 0.0)
 
 
-@pytest.mark.parametrize('n', [2, 3, 7, 64, 1000, 123457])
-def test_multi_step_map_equals_one_long_step(n):
-    from piezo_ros.core.discretize import power, zoh
-    p = StageParams()
-    got, want = power(zoh(p.m, p.b, p.k, 1e-4), n), zoh(p.m, p.b, p.k, 1e-4 * n)
-    typical = [zoh(p.m, p.b, p.k, dt) for dt in (1e-4, 1e-3, 1e-2)]  # each entry's magnitude
-    for i, name in enumerate(got._fields):
+@pytest.mark.parametrize('b', [4378.67, 2 * (3e5 * 2.17) ** 0.5, 300.0, 0.0])  # over/critical/under
+@pytest.mark.parametrize('dt', [5e-5, 1e-3, 1e-2, 3.0])
+def test_closed_form_discretisation_equals_matrix_exponential(b, dt):
+    from scipy.linalg import expm
+
+    from piezo_ros.core.discretize import zoh
+    m, k = 2.17, 3e5
+    e = expm(np.array([[0.0, 1.0, 0.0], [-k / m, -b / m, 1.0 / m], [0.0, 0.0, 0.0]]) * dt)
+    want = [e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]]
+    typical = [zoh(m, b, k, h) for h in (1e-4, 1e-3, 1e-2)]
+    for i, value in enumerate(zoh(m, b, k, dt)):
         scale = max(abs(z[i]) for z in typical)
-        assert got[i] == pytest.approx(want[i], rel=1e-9, abs=1e-12 * scale), name
+        assert value == pytest.approx(want[i], rel=1e-9, abs=1e-11 * scale)

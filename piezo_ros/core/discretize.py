@@ -3,8 +3,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
-from scipy.linalg import expm
+import math
 
 
 class Zoh(NamedTuple):
@@ -19,36 +18,26 @@ class Zoh(NamedTuple):
 
 
 def zoh(m: float, b: float, k: float, dt: float) -> Zoh:
-    """Return Phi = exp(A dt) and Gamma = int_0^dt exp(A s) ds B for the stage.
+    """Return Phi = exp(A dt) and Gamma = int_0^dt exp(A s) ds B for the stage, in closed form.
 
-    Computed from the exponential of the augmented matrix [[A, B], [0, 0]] dt,
-    which needs no inverse of A and is exact to round-off for any dt.
+    With s = -b / 2m and q^2 = s^2 - k/m (the poles are s +- q),
+    exp(A t) = e^{st} [cosh(qt) I + sinh(qt)/q (A - sI)], with cos and sin for q^2 < 0
+    (underdamped) and the limit t for q = 0 (critical). Gamma = A^-1 (Phi - I) B.
     """
-    aug = np.array([[0.0, 1.0, 0.0],
-                    [-k / m, -b / m, 1.0 / m],
-                    [0.0, 0.0, 0.0]]) * dt
-    e = expm(aug)
-    return Zoh(float(e[0, 0]), float(e[0, 1]), float(e[1, 0]), float(e[1, 1]),
-               float(e[0, 2]), float(e[1, 2]))
+    s = -b / (2.0 * m)
+    q2 = s * s - k / m
+    e = math.exp(s * dt)
+    if q2 > 0.0:
+        q = math.sqrt(q2)
+        if q * dt < 20.0:
+            c, sh = e * math.cosh(q * dt), e * math.sinh(q * dt) / q
+        else:  # far apart poles over a long step: avoid overflow of cosh/sinh
+            e1, e2 = math.exp((s + q) * dt), math.exp((s - q) * dt)
+            c, sh = 0.5 * (e1 + e2), 0.5 * (e1 - e2) / q
+    elif q2 < 0.0:
+        w = math.sqrt(-q2)
+        c, sh = e * math.cos(w * dt), e * math.sin(w * dt) / w
+    else:
+        c, sh = e, e * dt
+    return Zoh(c - s * sh, sh, -k / m * sh, c + s * sh, (1.0 - c + s * sh) / k, sh / m)
 
-
-def compose(first: Zoh, then: Zoh) -> Zoh:
-    """The map of `first` followed by `then` (both with the same held force)."""
-    a, b = first, then
-    return Zoh(b.p00 * a.p00 + b.p01 * a.p10, b.p00 * a.p01 + b.p01 * a.p11,
-               b.p10 * a.p00 + b.p11 * a.p10, b.p10 * a.p01 + b.p11 * a.p11,
-               b.p00 * a.g0 + b.p01 * a.g1 + b.g0, b.p10 * a.g0 + b.p11 * a.g1 + b.g1)
-
-
-def power(step: Zoh, n: int) -> Zoh:
-    """n steps of a held force in one map, by binary powering (O(log n), no expm)."""
-    result, base = None, step
-    while n:
-        if n & 1:
-            result = base if result is None else compose(result, base)
-        n >>= 1
-        if n:
-            base = compose(base, base)
-    if result is None:
-        raise ValueError('power needs n >= 1')
-    return result

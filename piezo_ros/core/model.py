@@ -6,12 +6,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from piezo_ros.core.discretize import Zoh, power, zoh
+from piezo_ros.core.discretize import Zoh, zoh
 from piezo_ros.core.hysteresis import hysteresis_update
 from piezo_ros.core.params import ParameterError, StageParams
-
-
-_CACHED_STEPS = 64  # multi-step maps kept per stage (late ticks are short)
 
 
 @dataclass(frozen=True)
@@ -37,7 +34,6 @@ class PiezoStage:
         self._params = params or StageParams()
         self._dt = _check_dt(dt)
         self._zoh = zoh(self._params.m, self._params.b, self._params.k, self._dt)
-        self._multi: dict[int, Zoh] = {1: self._zoh}
         self.set_state(state or StageState())
 
     @property
@@ -68,7 +64,6 @@ class PiezoStage:
         self._params = params or self._params
         self._dt = self._dt if dt is None else _check_dt(dt)
         self._zoh = zoh(self._params.m, self._params.b, self._params.k, self._dt)
-        self._multi = {1: self._zoh}
 
     def apply(self, u: float) -> None:
         """Apply voltage u [V] from now on (z follows exactly)."""
@@ -78,14 +73,10 @@ class PiezoStage:
 
     def advance(self, steps: int = 1) -> None:
         """Advance by steps * dt with the current voltage held (exact for any count)."""
-        if steps <= 0:
-            return
-        c = self._multi.get(steps)
-        if c is None:
-            c = power(self._zoh, steps)
-            if steps <= _CACHED_STEPS:
-                self._multi[steps] = c
-        self._advance(c)
+        if steps == 1:
+            self._advance(self._zoh)
+        elif steps > 1:
+            self.advance_by(self._dt * steps)
 
     def advance_by(self, duration_s: float) -> None:
         """Advance by any duration [s] with the current voltage held."""

@@ -1,0 +1,1 @@
+"""Benchmarks (not tests): `make bench` runs them and writes tables under runs/bench."""
