@@ -42,5 +42,9 @@ demo: venv
 	$(BIN)/piezo_report $(foreach a,$(AMPLITUDES),$(OUT)/triangle_$(a)V_1Hz) --out $(OUT)
 	@echo "make demo: bags, figures (PNG), results.md and results.csv are in $(OUT)"
 
+# benchmarks, not tests: tables printed and written under runs/bench (about 5 minutes)
+bench: venv
+	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; $(BIN)/python -m benchmarks.run
+
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache

@@ -40,7 +40,8 @@ PARAMETERS = (
     ('max_bag_duration_s', 0.0, _ro('split to a new file after this long [s]; 0 = never')),
     ('compression', 'zstd', _ro('chunk compression: zstd, lz4 or none')),
     ('flush_interval_s', 0.5, _ro('write the open chunk at least this often [s]')),
-    ('qos_depth', 5000, _ro('subscription queue depth per topic')),
+    ('qos_depth', 10000, _ro('subscription queue per topic; 0 = keep all (a reliable '
+                             'publisher then waits rather than a message is dropped)')),
     ('provenance_nodes', ['piezo_stage', 'piezo_waveform'],
      _ro('nodes whose parameters go into the bag as metadata')),
     ('discovery_period_s', 0.1, _ro('how often to look for the topics to record [s]')),
@@ -164,8 +165,10 @@ class RecorderNode(Node):
             self.get_logger().warning(f'not recording {topic} ({msgtype}): {exc}')
             return
         offered = [p.qos_profile for p in publishers]
+        depth = self._p['qos_depth']
         qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=self._p['qos_depth'],
+            history=HistoryPolicy.KEEP_LAST if depth > 0 else HistoryPolicy.KEEP_ALL,
+            depth=max(depth, 1),
             reliability=ReliabilityPolicy.BEST_EFFORT if any(
                 q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
             else ReliabilityPolicy.RELIABLE,

@@ -1,0 +1,84 @@
+"""Recorder throughput: highest loss-free rate on one and four topics, size on disk, CPU."""
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+
+from benchmarks.common import write_table
+from benchmarks.procs import Probe, cpu_seconds
+
+KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+SECONDS = 3.0
+
+
+def run(rate_hz: float, n_topics: int) -> dict:
+    topics = [f'bench_{i}' for i in range(n_topics)]
+    bag = Path(tempfile.mkdtemp(prefix='piezo_bench_')) / 'bag'
+    proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
+                             '-p', f'output:={bag}', '-p', f'topics:=[{",".join(topics)}]'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = Probe('recorder_bench')
+    try:
+        pubs = [probe.node.create_publisher(Float64, t, KEEP_ALL) for t in topics]
+        probe.spin_until(lambda: all(p.get_subscription_count() for p in pubs), 30.0,
+                         'the recorder')
+        probe.spin_for(0.5)  # the recorder subscribes after discovering the publishers
+        n = int(rate_hz * SECONDS)
+        cpu0, start = cpu_seconds(proc.pid), time.perf_counter()
+        blocked = False
+        for i in range(n):
+            while time.perf_counter() - start < i / rate_hz:
+                pass
+            try:
+                pubs[i % n_topics].publish(Float64(data=float(i)))
+            except _rclpy.RCLError:  # KEEP_ALL history full: the recorder fell behind
+                blocked, n = True, i
+                break
+        achieved = n / (time.perf_counter() - start)
+        for p in pubs:
+            p.wait_for_all_acked()
+        cpu = (cpu_seconds(proc.pid) - cpu0) / (time.perf_counter() - start)
+    finally:
+        probe.close()
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    recorded = sum(int(c) for c in re.findall(r'/bench_\d+: (\d+)', out))
+    size = sum(f.stat().st_size for f in bag.glob('*.mcap'))
+    return {'sent': n, 'recorded': recorded, 'achieved': achieved, 'cpu': cpu,
+            'bytes': size / max(recorded, 1), 'blocked': blocked}
+
+
+def main() -> None:
+    rows = []
+    for n_topics in (1, 4):
+        best = None
+        for rate in (5_000.0, 10_000.0, 20_000.0, 40_000.0):
+            r = run(rate, n_topics)
+            lossless = r['recorded'] == r['sent'] and not r['blocked']
+            verdict = 'yes' if lossless else ('publisher blocked' if r['blocked'] else 'NO')
+            rows.append([n_topics, f'{rate:g}', f'{r["achieved"]:.0f}', r['sent'], r['recorded'],
+                         verdict, f'{r["bytes"]:.1f}', f'{r["cpu"]:.2f}',
+                         f'{r["recorded"] / max(r["sent"], 1):.4f}'])
+            if lossless:
+                best = rate
+            else:
+                break
+        print(f'{n_topics} topic(s): highest loss-free rate tried {best}')
+    write_table('recorder', f'Recorder throughput ({SECONDS:g} s per row, std_msgs/Float64)',
+                ['topics', 'asked [msg/s]', 'sent [msg/s]', 'sent', 'recorded', 'no loss',
+                 'bytes/message on disk (zstd)', 'recorder CPU [cores]', 'recorded / sent'],
+                rows, 'Publisher: KEEP_ALL reliable, in the benchmark process; the recorder '
+                'is a separate process stopped by SIGINT. Rates go up until one loses.')
+
+
+if __name__ == '__main__':
+    main()

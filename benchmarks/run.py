@@ -1,0 +1,20 @@
+"""`make bench`: every benchmark, tables printed and written under runs/bench."""
+from __future__ import annotations
+
+from benchmarks import bench_model, bench_nodes, bench_recorder
+from benchmarks.common import OUT
+
+
+def main() -> None:
+    bench_model.accuracy()
+    bench_model.step_cost()
+    bench_nodes.main()
+    bench_recorder.main()
+    names = ('model_accuracy', 'step_cost', 'node_timing', 'latency', 'recorder')
+    (OUT / 'README.md').write_text('# Benchmark results\n\n' + '\n'.join(
+        (OUT / f'{n}.md').read_text() for n in names))
+    print(f'tables written to {OUT}/')
+
+
+if __name__ == '__main__':
+    main()
