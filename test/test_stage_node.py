@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -229,3 +230,22 @@ def test_invalid_startup_parameters_exit_with_a_clear_message():
     assert proc.returncode == 2
     assert 'invalid parameters: m must be > 0' in proc.stderr + proc.stdout
     assert 'Traceback' not in proc.stderr
+
+
+def test_paused_clock_freezes_the_stage():
+    with graph() as g:
+        stage = sim_stage(g)
+        probe = Probe(g)
+        probe.connected(stage)
+        probe.tick(T0_NS)
+        probe.command(stage, 70.0)
+        probe.tick(T0_NS + P_NS)
+        n = len(probe.out['displacement'])
+        deadline = time.monotonic() + 0.5  # a wall-clock pause of /clock: nothing may happen
+        while time.monotonic() < deadline:
+            g.executor.spin_once(timeout_sec=0.01)
+        assert len(probe.out['displacement']) == n
+        assert stage.runner.t_ns == T0_NS + P_NS
+        probe.tick(T0_NS + 2 * P_NS)
+        expected = simulate(np.full(3, 70.0), 1e-3).displacement
+        assert probe.out['displacement'][-2:] == list(expected[1:3])  # no time passed

@@ -10,8 +10,6 @@ from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration, Infinite
-from rclpy.exceptions import InvalidHandle
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -21,6 +19,7 @@ from std_srvs.srv import Trigger
 
 from piezo_ros.core.bag import BagError, BagWriter, message_definition
 from piezo_ros.core.bag.metadata import qos_yaml
+from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare
 from piezo_ros.nodes.spin import run
 
@@ -190,27 +189,25 @@ class RecorderNode(Node):
             self.close()
 
     def _write_queued(self, topic: str, sub, data: bytes | None) -> bool:
-        """Write data and every message already queued on sub (one wake-up, many takes).
+        """Write data and every message already queued on sub.
 
         Returns False if writing failed (the error is logged).
         """
         clock = self.get_clock()
         try:
-            while True:
-                if data is not None:
-                    self._writer.write(topic, data, clock.now().nanoseconds)
-                    self._received[topic] += 1
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, True)
-                if taken is None:
-                    return True
-                data = taken[0]
+            if data is not None:
+                self._write(topic, data, clock.now().nanoseconds)
+            for more in queued(sub):
+                self._write(topic, more, clock.now().nanoseconds)
         except (OSError, BagError) as exc:
             self.get_logger().error(f'writing {topic} to {self._writer.path} failed: {exc}; '
                                     'stopping the recording, the bag keeps what came before')
             return False
-        except (InvalidHandle, _rclpy.RCLError):
-            return True  # the subscription is gone: nothing more to take
+        return True
+
+    def _write(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        self._writer.write(topic, data, log_time_ns)
+        self._received[topic] += 1
 
     def _flush(self) -> None:
         if self.finished.done():

@@ -1,6 +1,7 @@
 """The entry-point pattern of every executable: init, build the node, spin, end quietly."""
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable
 
@@ -8,12 +9,11 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from piezo_ros.core.bag import BagError
 from piezo_ros.core.params import ParameterError
-
 
 EXECUTORS = ('events', 'single')
 
@@ -21,7 +21,7 @@ EXECUTORS = ('events', 'single')
 def make_executor(node: Node) -> Executor:
     """The executor named by the node's `executor` parameter, if it has one; else events.
 
-    rclpy's EventsExecutor needs about half the CPU of the SingleThreadedExecutor
+    rclpy's EventsExecutor needs about a third of the CPU of the SingleThreadedExecutor
     per timer tick (see benchmarks/), which is what keeps a 1 kHz node on time.
     """
     kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'events'
@@ -29,13 +29,18 @@ def make_executor(node: Node) -> Executor:
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Spin the node made by factory until Ctrl-C, SIGTERM, an external shutdown or,
-    for a node with a `finished` future, its completion; then destroy it.
+    """Spin the node made by factory until SIGINT, SIGTERM, an external shutdown or, for a
+    node with a `finished` future, its completion; then destroy it and shut down.
 
+    A signal stops the loop but not the context: callbacks already queued still run and
+    the node is destroyed while it can still take messages, so nothing in flight is lost.
     Invalid start-up parameters (or a refused bag path) end the process with status 2
     and one log line.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     node = None
     try:
         try:
@@ -51,14 +56,12 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -
         finished = getattr(node, 'finished', None)
         # a spin_once loop: EventsExecutor.spin() of Jazzy's rclpy 7.1 neither services
         # timers reliably nor returns on shutdown
-        while node.context.ok() and not (finished is not None and finished.done()):
+        while not stop and node.context.ok() and not (finished and finished.done()):
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        if stop:
+            executor.spin_once(timeout_sec=0.0)  # what was already taken gets its callback
+    except ExternalShutdownException:
         pass
-    except _rclpy.RCLError:
-        if rclpy.ok():
-            raise
-        # a signal shut the context down while a callback was publishing: a normal end
     finally:
         if node is not None:
             node.destroy_node()

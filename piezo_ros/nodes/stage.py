@@ -14,6 +14,7 @@ from piezo_ros.core.commands import CommandFilter, Verdict
 from piezo_ros.core.model import PiezoStage
 from piezo_ros.core.params import ParameterError, StageParams, validate_rate
 from piezo_ros.core.runner import StageRunner
+from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare, describe, guard
 from piezo_ros.nodes.spin import EXECUTORS, run
 
@@ -57,7 +58,7 @@ class PiezoStageNode(Node):
         self._pub_z = self.create_publisher(Float64, 'hysteresis', 10)
         self._pub_u = self.create_publisher(Float64, 'applied_voltage', 10)
         self._pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
-        self.create_subscription(Float64, 'voltage', self._on_voltage, 10)
+        self._sub = self.create_subscription(Float64, 'voltage', self._on_voltage, 10)
         self.create_service(Trigger, 'reset', self._on_reset)
         guard(self, [name for name, _, _ in PARAMETERS], _check)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -90,19 +91,24 @@ class PiezoStageNode(Node):
         self._pub_u.publish(Float64(data=stage.u))
 
     def _on_voltage(self, msg: Float64) -> None:
-        u, verdict = self._filter.filter(msg.data)
+        now = self.get_clock().now().nanoseconds
+        self._command(msg.data, now)
+        for more in queued(self._sub):  # a burst of commands in one wake-up
+            self._command(more.data, now)
+
+    def _command(self, value: float, now_ns: int) -> None:
+        u, verdict = self._filter.filter(value)
         if verdict is Verdict.REJECTED:
             self.get_logger().warning(
-                f'rejected non-finite voltage command {msg.data} '
-                f'({self._filter.rejected} so far); holding {self._runner.stage.u} V',
+                f'rejected non-finite voltage command {value} '
+                f'({self._filter.rejected} so far); holding the last valid one',
                 throttle_duration_sec=1.0)
             return
         if verdict is Verdict.CLAMPED:
             self.get_logger().warning(
-                f'clamped voltage command {msg.data} V to {u} V '
+                f'clamped voltage command {value} V to {u} V '
                 f'({self._filter.clamped} so far)', throttle_duration_sec=1.0)
-        now = self.get_clock().now().nanoseconds
-        self._runner.command(now, u)
+        self._runner.command(now_ns, u)
 
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._runner.clear()

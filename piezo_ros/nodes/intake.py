@@ -1,0 +1,25 @@
+"""Taking every message already queued on a subscription in one callback."""
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+
+
+def queued(sub: Subscription) -> Iterator:
+    """Yield the messages waiting on sub, without waiting for more.
+
+    One executor wake-up then serves a burst: at 10 kHz the executor's per-callback
+    cost, not the work, is what falls behind. Ends quietly if the subscription is gone.
+    """
+    try:
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            yield taken[0]
+    except (InvalidHandle, _rclpy.RCLError):
+        return

@@ -1,0 +1,196 @@
+"""Faults with the real nodes as processes: flood, restart, a second recorder, a full disk."""
+from __future__ import annotations
+
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from bags import rosbags_messages
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from ros_helpers import graph
+from std_msgs.msg import Float64
+
+from piezo_ros.core import StageParams
+from piezo_ros.core.bag import read_topic, recover_bag
+
+pytestmark = pytest.mark.faults
+REPO = Path(__file__).resolve().parents[1]
+KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def node_process(module: str, *params: str, log: Path, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-m', f'piezo_ros.nodes.{module}', '--ros-args',
+                             *params], cwd=REPO, stdout=open(log, 'w'),
+                            stderr=subprocess.STDOUT, env=os.environ.copy(), **kwargs)
+
+
+def end(proc: subprocess.Popen, sig: int = signal.SIGINT) -> int:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def rss_kib(pid: int) -> int:
+    for line in open(f'/proc/{pid}/status'):
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1])
+    raise AssertionError('no VmRSS')
+
+
+def recorder_follows(node: Node, topics: list[str]) -> bool:
+    return all(any(i.node_name == 'piezo_recorder'
+                   for i in node.get_subscriptions_info_by_topic(t)) for t in topics)
+
+
+def counts(bag: Path) -> dict[str, int]:
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in meta['topics_with_message_count']}
+
+
+def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
+    bag, rate, seconds = tmp_path / 'flood', 10_000.0, 10.0
+    stage = node_process('stage', log=tmp_path / 'stage.log')
+    recorder = node_process('recorder', '-p', f'output:={bag}', log=tmp_path / 'rec.log')
+    try:
+        with graph() as g:
+            node = g.add(Node('flooder', context=g.context))
+            diag: list[dict] = []
+            node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.append(
+                {kv.key: float(kv.value) for kv in m.status[0].values}
+                | {'clock_s': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}), 10)
+            pub = node.create_publisher(Float64, 'voltage', KEEP_ALL)
+            g.wait_for(lambda: recorder_follows(node, ['/voltage', '/displacement']) and diag,
+                       timeout_s=30.0, what='stage and recorder')
+            rss_start, first = rss_kib(stage.pid), dict(diag[-1])
+            n, batch, start = int(rate * seconds), 10, time.perf_counter()
+            for i in range(0, n, batch):  # 10 commands every millisecond
+                for j in range(i, i + batch):
+                    pub.publish(Float64(data=50.0 + 40.0 * np.sin(j * 1e-3)))
+                g.executor.spin_once(timeout_sec=0)
+                time.sleep(max(0.0, start + (i + batch) / rate - time.perf_counter()))
+            assert pub.wait_for_all_acked()
+            count = len(diag)
+            g.wait_for(lambda: len(diag) > count + 1, what='diagnostics after the flood')
+            last, rss_end = diag[-1], rss_kib(stage.pid)
+    finally:
+        end(stage)
+        assert end(recorder) == 0
+    # physical time keeps up exactly however many ticks the flood costs (late ticks are
+    # caught up): model time advanced equals clock time passed, to within one 1 ms step
+    assert abs((last['model_time_s'] - first['model_time_s'])
+               - (last['clock_s'] - first['clock_s'])) <= 1e-3
+    assert last['rejected_commands'] == 0 and last['ticks'] > first['ticks']
+    assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the flood
+    assert counts(bag)['/voltage'] == n  # nothing lost by the recorder
+    assert all(np.isfinite(read_topic(bag, 'displacement').values))
+
+
+def test_stage_restart_resumes_from_rest_and_recording_continues(tmp_path):
+    bag = tmp_path / 'restart'
+    recorder = node_process('recorder', '-p', f'output:={bag}', log=tmp_path / 'rec.log')
+    stage = node_process('stage', log=tmp_path / 'stage1.log')
+    try:
+        with graph() as g:
+            node = g.add(Node('driver', context=g.context))
+            x: list[float] = []
+            node.create_subscription(Float64, 'displacement', lambda m: x.append(m.data), 100)
+            pub = node.create_publisher(Float64, 'voltage', 10)
+            x_ss = 0.9 * StageParams().d * 50.0 * 0.5
+
+            def driven() -> bool:
+                pub.publish(Float64(data=50.0))
+                return bool(x) and x[-1] > x_ss
+
+            g.wait_for(lambda: recorder_follows(node, ['/displacement']), timeout_s=30.0,
+                       what='recorder')
+            g.wait_for(driven, timeout_s=20.0, what='the first stage moving')
+            g.wait_for(lambda: (bag / 'metadata.yaml').is_file()
+                       and counts(bag).get('/displacement', 0) > 500, timeout_s=20.0,
+                       what='the recorder to have flushed the first stage')
+            end(stage, signal.SIGKILL)
+            before = len(x)
+            stage = node_process('stage', log=tmp_path / 'stage2.log')
+            g.wait_for(lambda: 0.0 in x[before:], timeout_s=30.0,
+                       what='the second stage, at rest')
+            g.wait_for(driven, timeout_s=20.0, what='the second stage moving')
+            at_kill = counts(bag)['/displacement']
+            g.wait_for(lambda: driven() and counts(bag)['/displacement'] > at_kill + 1500,
+                       timeout_s=20.0, what='the recorder to have flushed the second stage')
+    finally:
+        end(stage)
+        assert end(recorder) == 0
+    recorded = read_topic(bag, 'displacement').values
+    restart = int(np.argmin(np.diff(recorded))) + 1  # the drop back towards rest
+    assert recorded[:restart].max() > x_ss  # before the restart
+    assert recorded[restart] < 0.2 * x_ss  # the new stage started at rest
+    assert recorded[restart:].max() > x_ss  # and was recorded moving, in the same bag
+
+
+def test_second_recorder_on_the_same_path_is_refused_and_the_first_bag_intact(tmp_path):
+    bag = tmp_path / 'shared'
+    first = node_process('recorder', '-p', f'output:={bag}', '-p', 'topics:=[numbers]',
+                         log=tmp_path / 'first.log')
+    try:
+        with graph() as g:
+            node = g.add(Node('numbers', context=g.context))
+            pub = node.create_publisher(Float64, 'numbers', KEEP_ALL)
+            g.wait_for(lambda: recorder_follows(node, ['/numbers']), timeout_s=30.0,
+                       what='the first recorder')
+            second = subprocess.run([sys.executable, '-m', 'piezo_ros.nodes.recorder',
+                                     '--ros-args', '-p', f'output:={bag}'], cwd=REPO,
+                                    capture_output=True, text=True, timeout=60)
+            for i in range(500):
+                pub.publish(Float64(data=float(i)))
+            assert pub.wait_for_all_acked()
+    finally:
+        assert end(first) == 0
+    assert second.returncode == 2 and 'exists already, not overwriting' in second.stderr
+    assert [m.data for _, m in rosbags_messages(bag)['/numbers']] == [float(i) for i in range(500)]
+
+
+def _limit_file_size() -> None:
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG
+    resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+
+
+def test_full_disk_gives_a_clear_error_and_a_readable_bag(tmp_path):
+    bag, log = tmp_path / 'full', tmp_path / 'rec.log'
+    recorder = node_process('recorder', '-p', f'output:={bag}', '-p', 'topics:=[numbers]',
+                            '-p', 'flush_interval_s:=0.1', '-p', 'compression:=none', log=log,
+                            preexec_fn=_limit_file_size)
+    try:
+        with graph() as g:
+            node = g.add(Node('filler', context=g.context))
+            pub = node.create_publisher(Float64, 'numbers', 1000)
+            g.wait_for(lambda: recorder_follows(node, ['/numbers']), timeout_s=30.0,
+                       what='the recorder')
+            i = 0
+            while recorder.poll() is None and i < 200_000:
+                pub.publish(Float64(data=float(i)))
+                i += 1
+                if i % 500 == 0:
+                    g.executor.spin_once(timeout_sec=0.005)
+            g.wait_for(lambda: recorder.poll() is not None, timeout_s=30.0, what='its exit')
+    finally:
+        end(recorder)
+    text = log.read_text()
+    assert 'failed' in text and ('File too large' in text or 'No space' in text), text[-2000:]
+    recovered = recover_bag(bag, tmp_path / 'recovered')
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/numbers']]
+    assert recovered['/numbers'] == len(values) > 0  # the chunks written before the error
+    assert values == [float(k) for k in range(len(values))]  # a readable prefix, in order

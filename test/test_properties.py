@@ -1,0 +1,52 @@
+"""Property-based tests of the core (hypothesis): bounded, finite, all-or-nothing validation."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from piezo_ros.core import ParameterError, PiezoStage, StageParams, simulate
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def valid_params(draw) -> StageParams:
+    beta = draw(st.floats(0.0, 1.0))
+    return StageParams(m=draw(st.floats(1e-3, 1e3)), b=draw(st.floats(0.0, 1e5)),
+                       k=draw(st.floats(1.0, 1e8)), d=draw(st.floats(1e-9, 1e-4)),
+                       alpha=draw(st.floats(0.0, 2.0)), beta=beta,
+                       gamma=draw(st.floats(-beta, beta)), f_ext=draw(st.floats(-10, 10)))
+
+
+@settings(max_examples=150, deadline=None)
+@given(valid_params(), st.lists(st.floats(-200.0, 200.0), min_size=1, max_size=300),
+       st.sampled_from([5e-5, 1e-3, 1e-2, 0.5]))
+def test_bounded_and_finite_for_any_valid_parameters_and_path(p, path, dt):
+    res = simulate(path, dt, p)
+    bound = p.hysteresis_bound
+    if math.isinf(bound):  # beta + gamma = 0: z grows at most linearly in the path length
+        bound = p.alpha * p.d * float(np.sum(np.abs(np.diff(np.concatenate([[0.0], path])))))
+    assert np.all(np.abs(res.hysteresis) <= bound * (1 + 1e-9) + 1e-30)
+    for array in (res.displacement, res.velocity, res.hysteresis):
+        assert np.all(np.isfinite(array))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.dictionaries(st.sampled_from(['m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext']),
+                       st.one_of(st.floats(), st.integers(-5, 5), st.text(max_size=3),
+                                 st.none()), min_size=1))
+def test_invalid_parameters_are_rejected_whole(changes):
+    stage = PiezoStage()
+    before = (stage.params, stage.state)
+    try:
+        params = stage.params.with_values(**changes)
+    except ParameterError:
+        assert (stage.params, stage.state) == before  # nothing half-applied
+        return
+    for name, value in params.as_dict().items():
+        assert math.isfinite(value), name
+    assert params.m > 0 and params.k > 0 and params.d > 0 and params.b >= 0
+    assert params.alpha >= 0 and params.beta >= abs(params.gamma)
