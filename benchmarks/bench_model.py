@@ -62,9 +62,16 @@ def adaptive(u: np.ndarray, dt: float, method: str, rtol: float | None = None) -
 
 
 def timed(fn, *args) -> tuple[np.ndarray, float]:
-    start = time.perf_counter()
-    result = fn(*args)
-    return result, time.perf_counter() - start
+    """Result and best wall time of up to five runs (fewer once 0.5 s have been spent)."""
+    best, spent = float('inf'), 0.0
+    for _ in range(5):
+        start = time.perf_counter()
+        result = fn(*args)
+        elapsed = time.perf_counter() - start
+        best, spent = min(best, elapsed), spent + elapsed
+        if spent > 0.5:
+            break
+    return result, best
 
 
 def accuracy() -> None:
@@ -91,7 +98,9 @@ def accuracy() -> None:
                 ['amplitude [V]', 'dt [s]', 'method', 'max error / peak', 'wall [ms]',
                  'time / this model'], rows,
                 'Error against LSODA at rtol 1e-11 on the same held input (test/reference.py). '
-                'Euler, RK4 and solve_ivp can only take a sampled input as a ramp over the step.')
+                'Euler, RK4 and solve_ivp can only take a sampled input as a ramp over the step. '
+                'Wall time: best of up to five runs. Targets: this model <= 1e-6 of peak at '
+                'every dt, >= 1000x faster than Radau at rtol 1e-8.')
 
 
 def step_cost() -> None:

@@ -55,7 +55,7 @@ def test_rates_agree_at_shared_instants():
         assert np.max(np.abs(results[factor] - results[1])) <= 1e-12 * scale
 
 
-def test_per_step_api_equals_offline_bit_for_bit():
+def test_per_step_api_equals_offline_to_round_off():
     u = paper_triangle(100.0, 1e-3)
     offline = simulate(u, 1e-3)
     stage = PiezoStage(dt=1e-3)
@@ -65,8 +65,23 @@ def test_per_step_api_equals_offline_bit_for_bit():
         xs.append(stage.x)
         zs.append(stage.z)
         stage.advance()
-    assert np.array_equal(offline.displacement, xs)
-    assert np.array_equal(offline.hysteresis, zs)
+    peak_x, peak_z = np.max(np.abs(xs)), np.max(np.abs(zs))
+    np.testing.assert_allclose(offline.displacement, xs, rtol=0, atol=1e-12 * peak_x)
+    np.testing.assert_allclose(offline.hysteresis, zs, rtol=0, atol=1e-12 * peak_z)
+
+
+def test_trace_of_a_fast_changing_input_equals_per_step():
+    """Noise reverses at almost every sample: the trace takes its per-sample path."""
+    u = np.random.default_rng(3).uniform(-20.0, 120.0, 500)
+    offline = simulate(u, 1e-3)
+    stage = PiezoStage(dt=1e-3)
+    xs = []
+    for value in u:
+        stage.apply(value)
+        xs.append(stage.x)
+        stage.advance()
+    np.testing.assert_allclose(offline.displacement, xs, rtol=0,
+                               atol=1e-12 * np.max(np.abs(xs)))
 
 
 def test_loop_does_not_return_to_origin_and_lags():

@@ -25,7 +25,8 @@ def test_on_time_ticks_equal_offline():
         runner.command(T0 + k * P, value)
         assert runner.advance_to(T0 + (k + 1) * P + 300_000).steps == 1  # jittered tick
         xs.append(runner.stage.x)
-    np.testing.assert_array_equal(xs, simulate(np.append(u, 0.0), 1e-3).displacement[1:])
+    expected = simulate(np.append(u, 0.0), 1e-3).displacement[1:]
+    np.testing.assert_allclose(xs, expected, rtol=0, atol=1e-12 * np.max(np.abs(expected)))
 
 
 def test_late_tick_is_caught_up_with_commands_at_their_instants():

@@ -82,13 +82,14 @@ def run_sim(u: np.ndarray) -> list[float]:
         return probe.out['displacement']
 
 
-def test_sim_time_output_equals_offline_model_and_is_deterministic():
+def test_sim_time_output_equals_offline_model_and_is_bit_identical_twice():
     u = paper_triangle(80.0, 1e-2)[:60] * 1.0  # 0 -> 48 V ramp and beyond, 60 ticks
     first = run_sim(u)
     offline = simulate(np.append(u, 0.0), 1e-3).displacement
     assert first[0] == 0.0
-    np.testing.assert_array_equal(first[1:], offline[1:len(u) + 1])
-    assert run_sim(u) == first
+    np.testing.assert_allclose(first[1:], offline[1:len(u) + 1], rtol=0,
+                               atol=1e-12 * np.max(np.abs(offline)))
+    assert run_sim(u) == first  # bit-identical on a second run
 
 
 def test_late_clock_is_caught_up_exactly():
@@ -248,4 +249,4 @@ def test_paused_clock_freezes_the_stage():
         assert stage.runner.t_ns == T0_NS + P_NS
         probe.tick(T0_NS + 2 * P_NS)
         expected = simulate(np.full(3, 70.0), 1e-3).displacement
-        assert probe.out['displacement'][-2:] == list(expected[1:3])  # no time passed
+        np.testing.assert_allclose(probe.out['displacement'][-2:], expected[1:3], rtol=1e-12)

@@ -9,6 +9,7 @@ from numpy.typing import ArrayLike
 from piezo_ros.core.discretize import Zoh, zoh
 from piezo_ros.core.hysteresis import hysteresis_update
 from piezo_ros.core.params import ParameterError, StageParams
+from piezo_ros.core.trace import hysteresis_path, linear_response
 
 
 @dataclass(frozen=True)
@@ -112,7 +113,8 @@ def simulate(voltage: ArrayLike, dt: float, params: StageParams | None = None,
              initial: StageState | None = None) -> SimulationResult:
     """Simulate a sampled voltage trace, each sample held for dt.
 
-    Gives the same numbers as stepping a PiezoStage with `apply` then `advance`.
+    Gives the numbers of stepping a PiezoStage with `apply` then `advance`, to round-off,
+    at numpy speed.
 
     Args:
         voltage: Voltage samples [V]; voltage[k] is applied at k dt and held.
@@ -135,19 +137,9 @@ def simulate(voltage: ArrayLike, dt: float, params: StageParams | None = None,
     p = params or StageParams()
     c = zoh(p.m, p.b, p.k, _check_dt(dt))
     s0 = initial or StageState()
-    n = u_arr.size
-    xs, vs, zs = np.empty(n), np.empty(n), np.empty(n)
-    x, v, z, u_prev = s0.x, s0.v, s0.z, s0.u
-    ad, beta, gamma, k, f_ext = p.alpha * p.d, p.beta, p.gamma, p.k, p.f_ext
-    p00, p01, p10, p11, g0, g1 = c
-    update = hysteresis_update
-    for i, u in enumerate(u_arr.tolist()):
-        z = update(z, u - u_prev, ad, beta, gamma)
-        u_prev = u
-        xs[i], vs[i], zs[i] = x, v, z
-        f = k * (p.d * u - z) + f_ext
-        x, v = p00 * x + p01 * v + g0 * f, p10 * x + p11 * v + g1 * f
-    return SimulationResult(np.arange(n) * dt, u_arr.copy(), xs, vs, zs)
+    z = hysteresis_path(u_arr, s0.u, s0.z, p.alpha * p.d, p.beta, p.gamma)
+    x, v = linear_response(p.k * (p.d * u_arr - z) + p.f_ext, c, s0.x, s0.v)
+    return SimulationResult(np.arange(u_arr.size) * dt, u_arr.copy(), x, v, z)
 
 
 def _check_dt(dt: float) -> float:
