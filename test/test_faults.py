@@ -195,4 +195,5 @@ def test_full_disk_gives_a_clear_error_and_a_readable_bag(tmp_path):
     recovered = recover_bag(bag, tmp_path / 'recovered')
     values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/numbers']]
     assert recovered['/numbers'] == len(values) > 0  # the chunks written before the error
-    assert values == [float(k) for k in range(len(values))]  # a readable prefix, in order
+    # a readable prefix, in order (the flat-out publisher itself may drop samples)
+    assert all(b > a for a, b in zip(values, values[1:]))
