@@ -10,11 +10,20 @@ from piezo_ros.core.waveforms import Waveform
 
 @dataclass(frozen=True)
 class Trace:
-    """Voltage applied and displacement, sampled together, time from the waveform's start [s]."""
+    """Samples taken together, time from the waveform's start [s].
+
+    Attributes:
+        time: Sample times [s].
+        voltage: Voltage applied [V].
+        displacement: Displacement x [m].
+        settled: Where x comes to rest if that voltage is held, d u - z + f_ext / k [m];
+            it depends only on the voltage path, not on how fast it was travelled.
+    """
 
     time: np.ndarray
     voltage: np.ndarray
     displacement: np.ndarray
+    settled: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -23,10 +32,12 @@ class LoopMetrics:
 
     Attributes:
         peak_displacement_m: Largest displacement of the run.
-        residual_displacement_m: Displacement at the first sample where the voltage is
-            back at its start after the first peak (the loop does not return to the origin).
+        residual_displacement_m: Where the stage settles when the voltage is back at its
+            start after the first peak: the loop does not return to the origin. Independent
+            of sample timing (the hysteresis is rate independent).
         loop_width_m: Descending minus ascending branch at mid voltage, last full cycle.
-        peak_lag_s: Displacement peak after voltage peak, first cycle.
+        peak_lag_s: Displacement peak after voltage peak, first cycle (the voltage peak
+            where lines fitted to the two ramps cross).
     """
 
     peak_displacement_m: float
@@ -52,7 +63,7 @@ def loop_metrics(trace: Trace, waveform: Waveform) -> LoopMetrics:
     after = np.nonzero(first & (np.arange(t.size) > peak)
                        & (np.abs(u - waveform.offset) <= 1e-9 * abs(waveform.amplitude)))[0]
     back = after[0] if after.size else peak + int(np.argmin(u[peak:][first[peak:]]))
-    residual = float(x[back])
+    residual = float(trace.settled[back])
     start = (cycles - 1) * period
     rise_end = start + waveform.symmetry * period
     up = (t >= start) & (t <= rise_end)
@@ -61,12 +72,25 @@ def loop_metrics(trace: Trace, waveform: Waveform) -> LoopMetrics:
     x_up = np.interp(mid, u[up], x[up])
     x_down = np.interp(mid, u[down][::-1], x[down][::-1])
     cycle = t < period
-    lag = t[cycle][np.argmax(x[cycle])] - t[cycle][np.argmax(u[cycle])]
+    lag = t[cycle][np.argmax(x[cycle])] - _peak_time(t[cycle], u[cycle], waveform)
     return LoopMetrics(float(np.max(x)), residual, float(x_down - x_up), float(lag))
+
+
+def _peak_time(t: np.ndarray, u: np.ndarray, waveform: Waveform) -> float:
+    """When the triangle peaks: where lines fitted to its two ramps (50-95 % of the span)
+    cross, so a late or missing sample near the top does not move it."""
+    top = int(np.argmax(u))
+    band = (u - waveform.offset >= 0.5 * waveform.amplitude) & (
+        u - waveform.offset <= 0.95 * waveform.amplitude)
+    up, down = band & (np.arange(t.size) < top), band & (np.arange(t.size) > top)
+    if up.sum() < 2 or down.sum() < 2:
+        return float(t[top])
+    (a1, b1), (a2, b2) = np.polyfit(t[up], u[up], 1), np.polyfit(t[down], u[down], 1)
+    return float((b2 - b1) / (a1 - a2))
 
 
 def one_cycle(trace: Trace, period_s: float, index: int = 0) -> Trace:
     """The samples of cycle `index`, time from that cycle's start."""
     mask = (trace.time >= index * period_s) & (trace.time < (index + 1) * period_s)
     return Trace(trace.time[mask] - index * period_s, trace.voltage[mask],
-                 trace.displacement[mask])
+                 trace.displacement[mask], trace.settled[mask])

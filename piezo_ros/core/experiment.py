@@ -9,7 +9,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from piezo_ros.core.analysis import Trace
-from piezo_ros.core.bag import BagError, bag_files, read_topic
+from piezo_ros.core.bag import BagError, TopicData, bag_files, read_topic
 from piezo_ros.core.model import simulate
 from piezo_ros.core.params import StageParams
 from piezo_ros.core.waveforms import Waveform
@@ -33,7 +33,20 @@ class Experiment:
         n = int(round((self.waveform.duration_s + TAIL_S) / dt)) + 1
         t = np.arange(n) * dt
         res = simulate(self.waveform.sample(t), dt, self.params)
-        return Trace(t, res.voltage, res.displacement)
+        return Trace(t, res.voltage, res.displacement, settled(self.params, res.voltage,
+                                                               res.hysteresis))
+
+
+def settled(p: StageParams, u: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Where the stage comes to rest under each held voltage: d u - z + f_ext / k [m]."""
+    return p.d * u - z + p.f_ext / p.k
+
+
+def _nearest(data: TopicData, times_ns: np.ndarray) -> np.ndarray:
+    """Values of data at its samples nearest in time to times_ns."""
+    i = np.clip(np.searchsorted(data.times_ns, times_ns), 1, data.times_ns.size - 1)
+    i -= (times_ns - data.times_ns[i - 1]) < (data.times_ns[i] - times_ns)
+    return data.values[i]
 
 
 def provenance(bag: str | Path) -> dict[str, dict]:
@@ -67,11 +80,11 @@ def load_experiment(bag: str | Path) -> Experiment:
     stage = nodes['piezo_stage']
     params = StageParams(**{f.name: stage[f.name] for f in fields(StageParams)})
     t0 = read_topic(bag, 'voltage').times_ns[0]
-    u = read_topic(bag, 'applied_voltage')
     x = read_topic(bag, 'displacement')
-    # each tick publishes displacement then applied_voltage: pair them by nearest receive time
-    i = np.clip(np.searchsorted(u.times_ns, x.times_ns), 1, u.times_ns.size - 1)
-    i -= (x.times_ns - u.times_ns[i - 1]) < (u.times_ns[i] - x.times_ns)
+    # each tick publishes displacement, hysteresis, applied_voltage: pair by receive time
+    u = _nearest(read_topic(bag, 'applied_voltage'), x.times_ns)
+    z = _nearest(read_topic(bag, 'hysteresis'), x.times_ns)
     keep = x.times_ns >= t0
-    recorded = Trace((x.times_ns[keep] - t0) * 1e-9, u.values[i][keep], x.values[keep])
+    recorded = Trace((x.times_ns[keep] - t0) * 1e-9, u[keep], x.values[keep],
+                     settled(params, u, z)[keep])
     return Experiment(bag.name, recorded, waveform, params, float(stage['rate_hz']))

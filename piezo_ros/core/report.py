@@ -12,7 +12,7 @@ from piezo_ros.core.experiment import Experiment
 # (column title, LoopMetrics field, scale to the table's unit, unit)
 QUANTITIES = (
     ('peak displacement', 'peak_displacement_m', 1e6, 'µm'),
-    ('displacement at 0 V after cycle 1', 'residual_displacement_m', 1e6, 'µm'),
+    ('settled displacement at 0 V after cycle 1', 'residual_displacement_m', 1e6, 'µm'),
     ('loop width at mid voltage', 'loop_width_m', 1e6, 'µm'),
     ('peak lag', 'peak_lag_s', 1e3, 'ms'),
 )
