@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+from contextlib import contextmanager
 import sys
 import time
 from pathlib import Path
@@ -41,11 +42,10 @@ class Probe:
             self.node.create_subscription(
                 Float64, topic, lambda msg, values=values: values.append(msg.data), 100)
 
-    def connected(self, stage) -> None:
+    def connected(self) -> None:
         self.g.wait_for(lambda: self.voltage.get_subscription_count() > 0
                         and all(self.node.count_publishers(t) > 0 for t in self.out),
                         what='discovery')
-        del stage
 
     def tick(self, t_ns: int) -> None:
         """Publish a clock time and wait for the stage's displacement for it."""
@@ -70,12 +70,19 @@ def sim_stage(g, **overrides) -> PiezoStageNode:
     return g.add(PiezoStageNode(context=g.context, parameter_overrides=params))
 
 
-def run_sim(u: np.ndarray) -> list[float]:
+@contextmanager
+def started(**overrides):
+    """A sim-time stage and a probe, connected, the model started at rest at T0."""
     with graph() as g:
-        stage = sim_stage(g)
+        stage = sim_stage(g, **overrides)
         probe = Probe(g)
-        probe.connected(stage)
-        probe.tick(T0_NS)  # first clock message starts the model at rest
+        probe.connected()
+        probe.tick(T0_NS)
+        yield g, stage, probe
+
+
+def run_sim(u: np.ndarray) -> list[float]:
+    with started() as (_g, stage, probe):
         for k, value in enumerate(u):
             probe.command(stage, value)
             probe.tick(T0_NS + (k + 1) * P_NS)
@@ -93,11 +100,7 @@ def test_sim_time_output_equals_offline_model_and_is_bit_identical_twice():
 
 
 def test_late_clock_is_caught_up_exactly():
-    with graph() as g:
-        stage = sim_stage(g)
-        probe = Probe(g)
-        probe.connected(stage)
-        probe.tick(T0_NS)
+    with started() as (g, stage, probe):
         probe.command(stage, 60.0)
         probe.tick(T0_NS + 25 * P_NS)  # 25 steps in one tick
         expected = simulate(np.full(26, 60.0), 1e-3).displacement[25]
@@ -106,11 +109,7 @@ def test_late_clock_is_caught_up_exactly():
 
 
 def test_clock_backwards_holds_state():
-    with graph() as g:
-        stage = sim_stage(g)
-        probe = Probe(g)
-        probe.connected(stage)
-        probe.tick(T0_NS)
+    with started() as (g, stage, probe):
         probe.command(stage, 50.0)
         probe.tick(T0_NS + 20 * P_NS)
         held = probe.out['displacement'][-1]
@@ -127,32 +126,24 @@ def test_clock_backwards_holds_state():
 
 
 def test_bad_commands_rejected_or_clamped_and_output_stays_finite():
-    with graph() as g:
-        stage = sim_stage(g, voltage_min=-10.0, voltage_max=120.0)
-        probe = Probe(g)
-        probe.connected(stage)
-        probe.tick(T0_NS)
+    with started(voltage_min=-10.0, voltage_max=120.0) as (g, stage, probe):
         probe.command(stage, 40.0)
         probe.tick(T0_NS + P_NS)
         for bad in (math.nan, math.inf, -math.inf):
             probe.voltage.publish(Float64(data=bad))
-        g.wait_for(lambda: stage._filter.rejected == 3, what='rejections')
+        g.wait_for(lambda: stage.commands.rejected == 3, what='rejections')
         probe.tick(T0_NS + 2 * P_NS)
         assert probe.out['applied_voltage'][-1] == 40.0  # last valid command held
         for k, (value, expected) in enumerate(((1e308, 120.0), (-1e308, -10.0))):
             probe.command(stage, value)
             probe.tick(T0_NS + (3 + k) * P_NS)
             assert probe.out['applied_voltage'][-1] == expected
-        assert stage._filter.clamped == 2
+        assert stage.commands.clamped == 2
         assert all(math.isfinite(v) for vs in probe.out.values() for v in vs)
 
 
 def test_reset_service_returns_to_rest():
-    with graph() as g:
-        stage = sim_stage(g)
-        probe = Probe(g)
-        probe.connected(stage)
-        probe.tick(T0_NS)
+    with started() as (g, stage, probe):
         probe.command(stage, 90.0)
         probe.tick(T0_NS + 30 * P_NS)
         assert probe.out['displacement'][-1] > 0.0
@@ -194,13 +185,9 @@ def test_parameters_set_and_rejected_through_a_parameter_client():
 
 
 def test_live_change_takes_effect_on_next_tick_and_keeps_state():
-    with graph() as g:
-        stage = sim_stage(g)
-        probe = Probe(g)
+    with started() as (g, stage, probe):
         client = AsyncParameterClient(probe.node, 'piezo_stage')
         assert client.wait_for_services(timeout_sec=5.0)
-        probe.connected(stage)
-        probe.tick(T0_NS)
         probe.command(stage, 50.0)
         probe.tick(T0_NS + 400 * P_NS)  # settled
         settled = probe.out['displacement'][-1]
@@ -234,11 +221,7 @@ def test_invalid_startup_parameters_exit_with_a_clear_message():
 
 
 def test_paused_clock_freezes_the_stage():
-    with graph() as g:
-        stage = sim_stage(g)
-        probe = Probe(g)
-        probe.connected(stage)
-        probe.tick(T0_NS)
+    with started() as (g, stage, probe):
         probe.command(stage, 70.0)
         probe.tick(T0_NS + P_NS)
         n = len(probe.out['displacement'])

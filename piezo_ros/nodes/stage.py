@@ -67,6 +67,11 @@ class PiezoStageNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
 
     @property
+    def commands(self) -> CommandFilter:
+        """Validation of commands, with its counts of rejected and clamped ones."""
+        return self._filter
+
+    @property
     def runner(self) -> StageRunner:
         """The clock-driven model, for inspection."""
         return self._runner
