@@ -20,7 +20,7 @@ setup(
     maintainer_email='maintainers@piezo-ros.example.org',
     description='A Bouc-Wen piezo stack stage as a ROS 2 device, with waveform and MCAP recorder',
     license='Apache-2.0',
-    extras_require={'test': ['pytest', 'hypothesis', 'rosbags', 'mcap-ros2-support']},
+    extras_require={'test': ['pytest', 'hypothesis', 'rosbags', 'mcap-ros2-support', 'flake8']},
     entry_points={
         'console_scripts': [
             'piezo_stage = piezo_ros.nodes.stage:main',

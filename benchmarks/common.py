@@ -28,7 +28,8 @@ def machine() -> str:
             f'rclpy {rclpy_version}')
 
 
-def write_table(name: str, title: str, header: list[str], rows: list[list], notes: str = '') -> str:
+def write_table(name: str, title: str, header: list[str], rows: list[list],
+                notes: str = '') -> str:
     """Print a Markdown table and write it as runs/bench/<name>.md and .csv."""
     OUT.mkdir(parents=True, exist_ok=True)
     lines = [f'## {title}', '', f'Machine: {machine()}', '']

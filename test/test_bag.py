@@ -150,6 +150,22 @@ def test_killed_writer_leaves_recoverable_chunks(tmp_path):
         recover_bag(snapshot, tmp_path / 'recovered')
 
 
+@pytest.mark.parametrize('cut', range(1, 40, 3))
+def test_recovery_of_a_file_cut_anywhere_in_its_last_record(tmp_path, cut):
+    """A full disk stops a write at any byte: every complete chunk before it comes back."""
+    bag = tmp_path / 'cut'
+    with BagWriter(bag, chunk_size_bytes=2000, compression='none') as w:
+        w.add_topic('/voltage', FLOAT64, message_definition(FLOAT64))
+        write_numbers(w, '/voltage', range(400))
+    data = (bag / 'cut_0.mcap').read_bytes()
+    with open(bag / 'cut_0.mcap', 'rb') as f:
+        last_chunk = max(c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes)
+    (bag / 'cut_0.mcap').write_bytes(data[:last_chunk + cut])  # cut inside the last chunk
+    counts = recover_bag(bag, tmp_path / 'recovered')
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/voltage']]
+    assert values == [float(i) for i in range(counts['/voltage'])] and len(values) > 300
+
+
 def test_read_topic_errors(tmp_path):
     bag = tmp_path / 'b'
     with BagWriter(bag) as w:

@@ -132,7 +132,7 @@ def test_simulate_rejects_bad_input():
         simulate([0.0], 0.0)
 
 
-@pytest.mark.parametrize('b', [4378.67, 2 * (3e5 * 2.17) ** 0.5, 300.0, 0.0])  # over/critical/under
+@pytest.mark.parametrize('b', [4378.67, 2 * (3e5 * 2.17) ** 0.5, 300.0, 0.0])  # over .. undamped
 @pytest.mark.parametrize('dt', [5e-5, 1e-3, 1e-2, 3.0])
 def test_closed_form_discretisation_equals_matrix_exponential(b, dt):
     from scipy.linalg import expm

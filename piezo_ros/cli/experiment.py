@@ -26,7 +26,7 @@ class ExperimentError(RuntimeError):
     """The experiment could not be run; the message says which step failed."""
 
 
-class Experiment:
+class ExperimentRun:
     """Starts recorder, stage and waveform, plays the waveform, closes the bag."""
 
     def __init__(self, out: Path, amplitude: float, frequency_hz: float, cycles: int,
@@ -74,9 +74,9 @@ class Experiment:
         node.create_subscription(Bool, 'waveform_done', lambda m: done.append(m.data), DONE_QOS)
 
         def recorder_ready() -> bool:
-            return all(any(i.node_name == 'piezo_recorder'
-                           for i in node.get_subscriptions_info_by_topic(node.resolve_topic_name(t)))
-                       for t in TOPICS)
+            infos = (node.get_subscriptions_info_by_topic(node.resolve_topic_name(t))
+                     for t in TOPICS)
+            return all(any(i.node_name == 'piezo_recorder' for i in info) for info in infos)
 
         self._wait(lambda: start.service_is_ready() and stop.service_is_ready()
                    and recorder_ready(), 'the nodes to start and the recorder to subscribe')
@@ -131,8 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--log-dir', type=Path, help='node logs (default: OUT/../logs)')
     args = parser.parse_args(argv)
     try:
-        bag = Experiment(args.out, args.amplitude, args.frequency_hz, args.cycles, args.rate_hz,
-                         args.log_dir or args.out.parent / 'logs').run()
+        bag = ExperimentRun(args.out, args.amplitude, args.frequency_hz, args.cycles,
+                            args.rate_hz, args.log_dir or args.out.parent / 'logs').run()
     except ExperimentError as exc:
         print(f'piezo_experiment: {exc}', file=sys.stderr)
         return 1

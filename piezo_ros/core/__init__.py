@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from piezo_ros.core.hysteresis import hysteresis_update
 from piezo_ros.core.model import PiezoStage, SimulationResult, StageState, simulate
-from piezo_ros.core.params import ParameterError, StageParams, validate_rate, validate_voltage_range
+from piezo_ros.core.params import (ParameterError, StageParams, validate_rate,
+                                   validate_voltage_range)
 
 __all__ = [
     'ParameterError',

@@ -16,7 +16,7 @@ class Verdict(enum.Enum):
 
 
 class CommandFilter:
-    """Rejects non-finite commands and clamps the rest to [voltage_min, voltage_max]; counts both."""
+    """Rejects non-finite commands, clamps the rest to [voltage_min, voltage_max], counts both."""
 
     def __init__(self, voltage_min: float, voltage_max: float) -> None:
         self.set_limits(voltage_min, voltage_max)

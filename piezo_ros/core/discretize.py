@@ -40,4 +40,3 @@ def zoh(m: float, b: float, k: float, dt: float) -> Zoh:
     else:
         c, sh = e, e * dt
     return Zoh(c - s * sh, sh, -k / m * sh, c + s * sh, (1.0 - c + s * sh) / k, sh / m)
-

@@ -68,8 +68,8 @@ def _triple(row: Row, field: str) -> tuple[float, float, float]:
 
 def markdown_table(rows: list[Row]) -> str:
     """One row per experiment: each quantity through the nodes / offline / difference."""
-    head = ['experiment', 'amplitude [V]'] + [f'{title} [{unit}] node / offline / diff'
-                                             for title, _, _, unit in QUANTITIES]
+    head = ['experiment', 'amplitude [V]'] + [
+        f'{title} [{unit}] node / offline / diff' for title, _, _, unit in QUANTITIES]
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for r in rows:
         cells = [r.name, f'{r.amplitude_v:g}']

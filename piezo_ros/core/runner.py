@@ -1,4 +1,4 @@
-"""Drive a PiezoStage from a clock: whole steps on a fixed time grid, commands at step boundaries."""
+"""Drive a PiezoStage from a clock: whole steps on a fixed grid, commands at step boundaries."""
 from __future__ import annotations
 
 from collections import deque

@@ -59,9 +59,9 @@ def hysteresis_path(u: np.ndarray, u0: float, z0: float, alpha_d: float, beta: f
     return z
 
 
-def linear_response(force: np.ndarray, c: Zoh, x0: float, v0: float) -> tuple[np.ndarray,
-                                                                            np.ndarray]:
-    """x_k, v_k of s_{k+1} = Phi s_k + Gamma F_k from s_0 = (x0, v0), as two 2nd-order filters."""
+def linear_response(force: np.ndarray, c: Zoh, x0: float,
+                    v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """x_k, v_k of s_{k+1} = Phi s_k + Gamma F_k from s_0 = (x0, v0): two 2nd-order filters."""
     n = force.size
     x, v = np.empty(n), np.empty(n)
     if n == 0:

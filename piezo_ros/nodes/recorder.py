@@ -87,7 +87,7 @@ class RecorderNode(Node):
         self._skipped: set[str] = set()
         self._received: dict[str, int] = {}
         self._param_clients = {name: AsyncParameterClient(self, name)
-                         for name in self._p['provenance_nodes']}
+                               for name in self._p['provenance_nodes']}
         self._provenance_pending: set[str] = set(self._param_clients)
         self._provenance_stored: set[str] = set()
         self._writer.add_metadata('piezo_recorder', {
@@ -174,7 +174,8 @@ class RecorderNode(Node):
             durability=DurabilityPolicy.TRANSIENT_LOCAL if all(
                 q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
             else DurabilityPolicy.VOLATILE)
-        self._writer.add_topic(topic, msgtype, definition, qos_yaml([qos_dict(q) for q in offered]),
+        self._writer.add_topic(topic, msgtype, definition,
+                               qos_yaml([qos_dict(q) for q in offered]),
                                str(publishers[0].topic_type_hash))
         self._received[topic] = 0
         holder: dict[str, Any] = {}

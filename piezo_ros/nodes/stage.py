@@ -41,8 +41,8 @@ EXECUTOR = ('executor', 'events', ParameterDescriptor(
 def _check(values: dict[str, Any]) -> tuple[StageParams, float, CommandFilter]:
     """Validate a full parameter set; raises ParameterError with the reason."""
     params = StageParams(**{n: values[n] for n in PHYSICAL})
-    return params, validate_rate(values['rate_hz']), CommandFilter(values['voltage_min'],
-                                                                    values['voltage_max'])
+    limits = CommandFilter(values['voltage_min'], values['voltage_max'])
+    return params, validate_rate(values['rate_hz']), limits
 
 
 class PiezoStageNode(Node):
@@ -127,9 +127,9 @@ class PiezoStageNode(Node):
         values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
         params, rate_hz, new_filter = _check(values)
         self._filter.set_limits(new_filter.voltage_min, new_filter.voltage_max)
-        held = self._runner.stage.u
-        if not new_filter.voltage_min <= held <= new_filter.voltage_max:
-            self._runner.stage.apply(min(max(held, new_filter.voltage_min), new_filter.voltage_max))
+        low, high, held = new_filter.voltage_min, new_filter.voltage_max, self._runner.stage.u
+        if not low <= held <= high:
+            self._runner.stage.apply(min(max(held, low), high))
         self._runner.stage.configure(params=params)
         if 'rate_hz' in names and _period_ns(rate_hz) != self._runner.period_ns:
             self._runner.set_period(_period_ns(rate_hz), self.get_clock().now().nanoseconds)

@@ -1,13 +1,13 @@
 """Recover the readable part of a bag whose writer was killed (no summary, a cut chunk)."""
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from piezo_ros.core.bag.errors import BagError
 from piezo_ros.core.bag.reader import bag_files
 from piezo_ros.core.bag.writer import BagWriter
 
@@ -34,8 +34,8 @@ def recover_bag(src: str | Path, dst: str | Path, compression: str = 'zstd') -> 
                 try:
                     for record in StreamReader(stream, emit_chunks=False).records:
                         _copy(record, schemas, channels, out)
-                except (McapError, EOFError, ValueError, OSError):
-                    pass  # the cut end of a killed writer's last file
+                except (McapError, EOFError, ValueError, OSError, struct.error):
+                    pass  # the cut end of a killed writer's (or a full disk's) last file
             schemas.clear()
             channels.clear()
         return out.counts
