@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from piezo_ros.core import ParameterError, PiezoStage, StageParams, simulate
@@ -22,13 +22,15 @@ def valid_params(draw) -> StageParams:
 
 
 @settings(max_examples=150, deadline=None)
+@example(StageParams(m=1.0, b=0.0, k=1.0, d=2.3345530155306175e-05, alpha=1.0, beta=5e-324,
+                     gamma=0.0), [1.5], 5e-05)  # a denormal beta once broke the bound
 @given(valid_params(), st.lists(st.floats(-200.0, 200.0), min_size=1, max_size=300),
        st.sampled_from([5e-5, 1e-3, 1e-2, 0.5]))
 def test_bounded_and_finite_for_any_valid_parameters_and_path(p, path, dt):
     res = simulate(path, dt, p)
-    bound = p.hysteresis_bound
-    if math.isinf(bound):  # beta + gamma = 0: z grows at most linearly in the path length
-        bound = p.alpha * p.d * float(np.sum(np.abs(np.diff(np.concatenate([[0.0], path])))))
+    # |z| <= alpha d / (beta + gamma), and never more than alpha d times the voltage travelled
+    travel = float(np.sum(np.abs(np.diff(np.concatenate([[0.0], path])))))
+    bound = min(p.hysteresis_bound, p.alpha * p.d * travel)
     assert np.all(np.abs(res.hysteresis) <= bound * (1 + 1e-9) + 1e-30)
     for array in (res.displacement, res.velocity, res.hysteresis):
         assert np.all(np.isfinite(array))

@@ -10,9 +10,23 @@ from __future__ import annotations
 import math
 
 
+SERIES_BELOW = 1e-5  # |c w| under which the series are exact to round-off (and denormal-safe)
+
+
 def _relaxation(c: float, w: float) -> float:
     """Return (1 - exp(-c w)) / c, and its limit w at c = 0."""
-    return w if c == 0.0 else -math.expm1(-c * w) / c
+    x = c * w
+    if abs(x) < SERIES_BELOW:
+        return w * (1.0 - x / 2.0 + x * x / 6.0)
+    return -math.expm1(-x) / c
+
+
+def crossing(c: float, q: float) -> float:
+    """Voltage travel log(1 + c q) / c at which z reaches zero from -q alpha d (q at c = 0)."""
+    x = c * q
+    if abs(x) < SERIES_BELOW:
+        return q * (1.0 - x / 2.0 + x * x / 3.0)
+    return math.log1p(x) / c
 
 
 def hysteresis_update(z: float, du: float, alpha_d: float, beta: float, gamma: float) -> float:
@@ -37,11 +51,7 @@ def hysteresis_update(z: float, du: float, alpha_d: float, beta: float, gamma: f
     y = s * z
     if y < 0.0:
         c = beta - gamma
-        if alpha_d > 0.0:
-            q = -y / alpha_d
-            w_cross = q if c == 0.0 else math.log1p(c * q) / c
-        else:
-            w_cross = math.inf
+        w_cross = crossing(c, -y / alpha_d) if alpha_d > 0.0 else math.inf
         if w < w_cross:
             return s * (y * math.exp(-c * w) + alpha_d * _relaxation(c, w))
         w -= w_cross

@@ -5,13 +5,17 @@ import numpy as np
 from scipy.signal import lfilter, lfiltic
 
 from piezo_ros.core.discretize import Zoh
-from piezo_ros.core.hysteresis import hysteresis_update
+from piezo_ros.core.hysteresis import SERIES_BELOW, crossing, hysteresis_update
 
 _SCALAR_BELOW = 16  # mean samples per monotone run under which a plain loop is faster
 
 
 def _relaxation(c: float, w: np.ndarray) -> np.ndarray:
-    return w if c == 0.0 else -np.expm1(-c * w) / c
+    """(1 - exp(-c w)) / c elementwise, by its series where c w is tiny (as hysteresis.py)."""
+    x = c * w
+    with np.errstate(divide='ignore', invalid='ignore'):
+        exact = -np.expm1(-x) / c if c != 0.0 else w
+    return np.where(np.abs(x) < SERIES_BELOW, w * (1.0 - x / 2.0 + x * x / 6.0), exact)
 
 
 def hysteresis_path(u: np.ndarray, u0: float, z0: float, alpha_d: float, beta: float,
@@ -46,11 +50,7 @@ def hysteresis_path(u: np.ndarray, u0: float, z0: float, alpha_d: float, beta: f
         if y0 >= 0.0:
             y = y0 * np.exp(-ca * w) + alpha_d * _relaxation(ca, w)
         else:
-            if alpha_d > 0.0:
-                q = -y0 / alpha_d
-                w_cross = q if ct == 0.0 else np.log1p(ct * q) / ct
-            else:
-                w_cross = np.inf
+            w_cross = crossing(ct, -y0 / alpha_d) if alpha_d > 0.0 else np.inf
             before = y0 * np.exp(-ct * w) + alpha_d * _relaxation(ct, w)
             after = alpha_d * _relaxation(ca, np.maximum(w - w_cross, 0.0))
             y = np.where(w < w_cross, before, after)
