@@ -12,7 +12,8 @@ from std_srvs.srv import Trigger
 
 from piezo_ros.core.commands import CommandFilter, Verdict
 from piezo_ros.core.model import PiezoStage
-from piezo_ros.core.params import ParameterError, StageParams, validate_rate
+from piezo_ros.core.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError, StageParams,
+                                   validate_rate)
 from piezo_ros.core.runner import StageRunner
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare, describe, guard
@@ -21,7 +22,7 @@ from piezo_ros.nodes.spin import EXECUTORS, run
 _DEFAULTS = StageParams()
 PHYSICAL = ('m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext')
 PARAMETERS = (
-    ('rate_hz', 1000.0, describe('model step and publish rate [Hz]', 1.0, 20000.0)),
+    ('rate_hz', 1000.0, describe('model step and publish rate [Hz]', RATE_HZ_MIN, RATE_HZ_MAX)),
     ('m', _DEFAULTS.m, describe('moving mass [kg], > 0')),
     ('b', _DEFAULTS.b, describe('damping [N s/m], >= 0')),
     ('k', _DEFAULTS.k, describe('stiffness [N/m], > 0')),

@@ -12,7 +12,7 @@ from rclpy.task import Future
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.params import validate_rate
+from piezo_ros.core.params import RATE_HZ_MAX, RATE_HZ_MIN, validate_rate
 from piezo_ros.core.waveforms import SHAPES, Waveform
 from piezo_ros.nodes.params import declare, describe, guard
 from piezo_ros.nodes.spin import run
@@ -31,7 +31,7 @@ PARAMETERS = (
     ('sweep_s', _W.sweep_s, describe('duration of one chirp sweep [s]')),
     ('levels', list(_W.levels), describe('voltages of the steps sequence [V]')),
     ('dwell_s', _W.dwell_s, describe('time on each step level [s]')),
-    ('rate_hz', 1000.0, describe('publish rate [Hz]', 1.0, 20000.0)),
+    ('rate_hz', 1000.0, describe('publish rate [Hz]', RATE_HZ_MIN, RATE_HZ_MAX)),
     ('autostart', True, describe('start playing at start-up')),
     ('exit_when_done', False, describe('end the process after the last cycle')),
 )
