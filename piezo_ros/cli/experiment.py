@@ -64,10 +64,10 @@ class ExperimentRun:
 
     def _run(self, node: Node) -> Path:
         for name, (module, *params) in self.nodes.items():
-            log = open(self.log_dir / f'{self.out.name}_{name}.log', 'w')
-            self.procs[name] = subprocess.Popen(
-                [sys.executable, '-m', module, '--ros-args', *params],
-                stdout=log, stderr=subprocess.STDOUT)
+            with open(self.log_dir / f'{self.out.name}_{name}.log', 'w') as log:
+                self.procs[name] = subprocess.Popen(  # the child keeps its own copy of the file
+                    [sys.executable, '-m', module, '--ros-args', *params],
+                    stdout=log, stderr=subprocess.STDOUT)
         start = node.create_client(Trigger, 'start')
         stop = node.create_client(Trigger, 'stop')
         done: list[bool] = []
