@@ -55,3 +55,65 @@ def test_process_settles_to_the_static_gain_and_stops_cleanly(sig):
             proc.kill()
     assert proc.returncode == 0, out
     assert 'Traceback' not in out
+
+
+def fifo_allowed() -> bool:
+    return subprocess.run(['chrt', '-f', '1', 'true'], capture_output=True).returncode == 0
+
+
+def policies(pid: int) -> set[tuple[int, int]]:
+    """(policy, priority) of every thread of a process."""
+    out = set()
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            out.add((os.sched_getscheduler(int(tid)), os.sched_getparam(int(tid)).sched_priority))
+        except ProcessLookupError:
+            pass
+    return out
+
+
+def run_until_publishing(command: list[str]) -> tuple[set[tuple[int, int]], int, str]:
+    """Start a stage, wait for its displacement over DDS, note its threads' scheduling, stop."""
+    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+    try:
+        with graph() as g:
+            node = g.add(Node('scheduling_probe', context=g.context))
+            x: list[float] = []
+            node.create_subscription(Float64, 'displacement', lambda m: x.append(m.data), 10)
+            g.wait_for(lambda: len(x) > 10, timeout_s=30.0, what='the stage publishing')
+            seen = policies(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return seen, proc.returncode, out
+
+
+@pytest.mark.skipif(not fifo_allowed(), reason='SCHED_FIFO is not allowed here (no CAP_SYS_NICE '
+                    'or rtprio limit); the fallback is tested below')
+def test_stage_runs_every_thread_under_fifo_by_default_and_normally_on_request():
+    seen, rc, out = run_until_publishing(stage_command())
+    assert rc == 0 and seen == {(os.SCHED_FIFO, 50)}, out
+    assert 'running under SCHED_FIFO priority 50' in out
+    seen, rc, out = run_until_publishing(stage_command() + ['--ros-args', '-p',
+                                                            'realtime_priority:=0'])
+    assert rc == 0 and {policy for policy, _ in seen} == {os.SCHED_OTHER}, out
+    assert 'SCHED_FIFO' not in out
+
+
+def test_stage_without_the_privilege_warns_and_runs_with_normal_scheduling():
+    # without CAP_SYS_NICE (and with root's default rtprio limit of 0) SCHED_FIFO is refused
+    drop = ['setpriv', '--bounding-set', '-sys_nice'] if fifo_allowed() else []
+    seen, rc, out = run_until_publishing(drop + stage_command())
+    assert rc == 0 and {policy for policy, _ in seen} == {os.SCHED_OTHER}, out
+    assert 'could not run under SCHED_FIFO priority 50 (Operation not permitted)' in out
+
+
+@pytest.mark.parametrize('value, reason', [('150', 'out of range'), ('5.0', "expecting type")])
+def test_invalid_realtime_priority_exits_with_a_clear_message(value, reason):
+    proc = subprocess.run(stage_command() + ['--ros-args', '-p', f'realtime_priority:={value}'],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and 'realtime_priority' in proc.stderr
+    assert reason in proc.stderr, proc.stderr

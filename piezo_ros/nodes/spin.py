@@ -14,6 +14,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from piezo_ros.core.bag import BagError
 from piezo_ros.core.params import ParameterError
+from piezo_ros.nodes.realtime import use_fifo
 
 EXECUTORS = ('events', 'single')
 
@@ -26,6 +27,26 @@ def make_executor(node: Node) -> Executor:
     """
     kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'events'
     return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
+
+
+def schedule(node: Node) -> None:
+    """Put the process under SCHED_FIFO if the node has a `realtime_priority` above 0.
+
+    Without the privilege the node runs on with normal scheduling and says so.
+    """
+    priority = (node.get_parameter('realtime_priority').value
+                if node.has_parameter('realtime_priority') else 0)
+    if not priority:
+        return
+    try:
+        use_fifo(priority)
+    except PermissionError as exc:
+        node.get_logger().warning(
+            f'could not run under SCHED_FIFO priority {priority} ({exc.strerror}); running '
+            'with normal scheduling, so ticks are late when the machine is busy. Allow it '
+            'with CAP_SYS_NICE or an rtprio limit (limits.conf), or set realtime_priority:=0')
+    else:
+        node.get_logger().info(f'running under SCHED_FIFO priority {priority}')
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> None:
@@ -51,6 +72,7 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -
         except BagError as exc:
             rclpy.logging.get_logger(name).fatal(f'cannot record: {exc}')
             sys.exit(2)
+        schedule(node)
         executor = make_executor(node)
         executor.add_node(node)
         finished = getattr(node, 'finished', None)

@@ -17,6 +17,7 @@ from piezo_ros.core.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError, Sta
 from piezo_ros.core.runner import StageRunner
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare, describe, guard
+from piezo_ros.nodes.realtime import PARAMETER as REALTIME
 from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
@@ -52,7 +53,7 @@ class PiezoStageNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('piezo_stage', **kwargs)
         params, rate_hz, self._filter = _check(declare(self, PARAMETERS))
-        if declare(self, [EXECUTOR])['executor'] not in EXECUTORS:
+        if declare(self, [EXECUTOR, REALTIME])['executor'] not in EXECUTORS:
             raise ParameterError(f'executor must be one of {", ".join(EXECUTORS)}')
         self._runner = StageRunner(PiezoStage(params, 1.0 / rate_hz), _period_ns(rate_hz))
         self._pub_x = self.create_publisher(Float64, 'displacement', 10)

@@ -15,6 +15,7 @@ from std_srvs.srv import Trigger
 from piezo_ros.core.params import RATE_HZ_MAX, RATE_HZ_MIN, validate_rate
 from piezo_ros.core.waveforms import SHAPES, Waveform
 from piezo_ros.nodes.params import declare, describe, guard
+from piezo_ros.nodes.realtime import PARAMETER as REALTIME
 from piezo_ros.nodes.spin import run
 
 _W = Waveform()
@@ -51,6 +52,7 @@ class WaveformNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('piezo_waveform', **kwargs)
         values = declare(self, PARAMETERS)
+        declare(self, [REALTIME])
         self._waveform, rate_hz = _check(values)
         self._pub = self.create_publisher(Float64, 'voltage', 10)
         self._pub_done = self.create_publisher(Bool, 'waveform_done', DONE_QOS)
