@@ -6,6 +6,7 @@ import pytest
 
 from piezo_ros.core import PiezoStage, simulate
 from piezo_ros.core.runner import StageRunner
+from reference import reference_held
 
 P = 1_000_000  # 1 ms in ns
 T0 = 5_000_000_000
@@ -29,23 +30,40 @@ def test_on_time_ticks_equal_offline():
     np.testing.assert_allclose(xs, expected, rtol=0, atol=1e-12 * np.max(np.abs(expected)))
 
 
-def test_late_tick_is_caught_up_with_commands_at_their_instants():
+def test_commands_take_effect_at_their_instants_between_steps_and_late_ticks_catch_up():
+    # commands at instants between the 1 ms steps, against the held reference on a 0.1 ms grid
+    commands = {23: 20.0, 41: 45.0, 47: 30.0, 88: 60.0, 90: 10.0}  # 0.1 ms -> V
+    fine = np.zeros(120)
+    for k, value in commands.items():
+        fine[k:] = value
+    expected = reference_held(fine, 1e-4)[10::10]  # x at 1, 2, ... 11 ms
+    fine_grid = simulate(fine, 1e-4).displacement[10::10]  # the core in 0.1 ms whole steps
     on_time, late = make(), make()
-    commands = {3: 20.0, 4: 40.0, 9: 10.0}
-    u = np.zeros(12)
-    for k, value in commands.items():
-        u[k:] = value
-    for k in range(12):
-        if k in commands:
-            on_time.command(T0 + k * P - 10, commands[k])
-        on_time.advance_to(T0 + (k + 1) * P)
-    for k, value in commands.items():
-        late.command(T0 + k * P - 10, value)
-    assert late.advance_to(T0 + 12 * P).steps == 12
-    assert late.t_ns == on_time.t_ns == T0 + 12 * P
+    xs = []
+    for k in range(11):
+        tick = T0 + (k + 1) * P + 200_000  # a jittered tick, after the commands up to then
+        for at, value in commands.items():
+            if k * P + 200_000 < at * 100_000 <= (k + 1) * P + 200_000:
+                on_time.command(T0 + at * 100_000, value)
+        assert on_time.advance_to(tick).steps == 1
+        xs.append(on_time.stage.x)
+    peak = np.max(np.abs(expected))
+    np.testing.assert_allclose(xs, expected, rtol=0, atol=1e-9 * peak)  # the reference's own
+    np.testing.assert_allclose(xs, fine_grid, rtol=0, atol=1e-13 * peak)  # partial steps exact
+    for at, value in commands.items():
+        late.command(T0 + at * 100_000, value)
+    assert late.advance_to(T0 + 11 * P).steps == 11  # one late tick for eleven steps
+    assert late.t_ns == on_time.t_ns == T0 + 11 * P
     assert late.stage.x == pytest.approx(on_time.stage.x, rel=1e-12)
-    assert late.stage.x == pytest.approx(simulate(np.append(u, 0.0), 1e-3).displacement[12],
-                                         rel=1e-12)
+    assert late.stage.z == on_time.stage.z
+
+
+def test_a_command_between_ticks_moves_the_next_sample():
+    runner = make()
+    runner.advance_to(T0 + 5 * P)
+    runner.command(T0 + 5 * P + 700_000, 50.0)  # 0.3 ms before the next step
+    runner.advance_to(T0 + 6 * P + 100_000)
+    assert runner.stage.u == 50.0 and runner.stage.x > 0.0 and runner.t_ns == T0 + 6 * P
 
 
 def test_time_backwards_integrates_nothing():

@@ -1,4 +1,4 @@
-"""Drive a PiezoStage from a clock: whole steps on a fixed grid, commands at step boundaries."""
+"""Drive a PiezoStage from a clock: whole steps on a fixed grid, commands at their instants."""
 from __future__ import annotations
 
 from collections import deque
@@ -18,15 +18,17 @@ class Advance:
 class StageRunner:
     """Advances a stage on a grid of period_ns from an origin, in integer nanoseconds.
 
-    A command stamped at time t takes effect at the first grid point >= t, so a
-    late tick is caught up exactly as if it had been on time, and physical time
-    never drifts. Stretches with no command are advanced in one exact step.
+    A command stamped at time t takes effect at t exactly (the model steps to t by
+    the exact hold of the voltage before it), so no sampling delay is added, a late
+    tick is caught up exactly as if it had been on time, and physical time never
+    drifts. Between commands the model advances in whole grid steps.
     """
 
     def __init__(self, stage: PiezoStage, period_ns: int) -> None:
         self.stage = stage
         self._period_ns = int(period_ns)
         self._t_ns: int | None = None
+        self._origin_ns = 0
         self._pending: deque[tuple[int, float]] = deque()
         self.time_jumps_back = 0
 
@@ -42,7 +44,7 @@ class StageRunner:
 
     def start(self, origin_ns: int) -> None:
         """Put the model at origin_ns and apply the commands stamped up to then."""
-        self._t_ns = int(origin_ns)
+        self._t_ns = self._origin_ns = int(origin_ns)
         self._apply_due()
 
     def command(self, t_ns: int, u: float) -> None:
@@ -61,7 +63,8 @@ class StageRunner:
         self._pending.clear()
 
     def advance_to(self, now_ns: int) -> Advance:
-        """Advance in whole steps to the last grid point <= now_ns.
+        """Advance to the last grid point <= now_ns, applying each command due by then at
+        its own instant.
 
         Time going backwards integrates nothing: the state is held and the grid
         restarts at now_ns.
@@ -71,34 +74,48 @@ class StageRunner:
             return Advance(0)
         if now_ns < self._t_ns:
             self.time_jumps_back += 1
-            self._t_ns = int(now_ns)
+            self._t_ns = self._origin_ns = int(now_ns)
             self._pending = deque((min(t, self._t_ns), u) for t, u in self._pending)
             self._apply_due()
             return Advance(0, jumped_back=True)
-        self._apply_due()
         period = self._period_ns
-        end = self._t_ns + (now_ns - self._t_ns) // period * period
+        end = now_ns - (now_ns - self._origin_ns) % period
         steps = (end - self._t_ns) // period
-        while self._t_ns < end:
-            if self._pending:
-                due = self._t_ns + -(-(self._pending[0][0] - self._t_ns) // period) * period
-                target = min(max(due, self._t_ns + period), end)
-            else:
-                target = end
-            self.stage.advance((target - self._t_ns) // period)
-            self._t_ns = target
-            self._apply_due()
+        while self._pending and self._pending[0][0] <= end:
+            t_ns, u = self._pending.popleft()
+            self._move_to(t_ns)
+            self.stage.apply(u)
+        self._move_to(end)
         return Advance(steps)
 
     def set_period(self, period_ns: int, now_ns: int) -> None:
         """Change the step length, first bringing the model exactly to now_ns."""
         self.advance_to(now_ns)
         if self._t_ns is not None and now_ns > self._t_ns:
-            self.stage.advance_by((now_ns - self._t_ns) * 1e-9)
-            self._t_ns = int(now_ns)
+            self._move_to(now_ns)
+            self._origin_ns = int(now_ns)
             self._apply_due()
         self._period_ns = int(period_ns)
         self.stage.configure(dt=self._period_ns * 1e-9)
+
+    def _move_to(self, t_ns: int) -> None:
+        """Advance the model exactly to t_ns: in whole steps from grid point to grid point,
+        by exact partial steps off the grid."""
+        if t_ns <= self._t_ns:
+            return
+        period = self._period_ns
+        off = (self._t_ns - self._origin_ns) % period
+        if off:  # back onto the grid first
+            to = min(t_ns, self._t_ns + period - off)
+            self.stage.advance_by((to - self._t_ns) * 1e-9)
+            self._t_ns = to
+        whole = (t_ns - self._t_ns) // period
+        if whole:
+            self.stage.advance(whole)
+            self._t_ns += whole * period
+        if t_ns > self._t_ns:
+            self.stage.advance_by((t_ns - self._t_ns) * 1e-9)
+            self._t_ns = t_ns
 
     def _apply_due(self) -> None:
         while self._pending and self._pending[0][0] <= self._t_ns:
