@@ -1,32 +1,55 @@
-"""Stage timing across processes over DDS: rate, period jitter, model time, latency."""
+"""Stage timing across processes over DDS: rate, period jitter, model time, latency, flood."""
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from benchmarks.common import write_table
-from benchmarks.procs import Probe, cpu_seconds, start, stop
+from benchmarks.procs import Probe, cpu_seconds, rss_kib, start, stop
 
 WINDOW_S = 10.0
+PRIORITY = 50  # the stage's default realtime_priority
+KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def stage_timing(rate_hz: float, executor: str) -> list:
-    proc = start('piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}', '-p',
-                 f'executor:={executor}')
-    probe = Probe('timing_probe')
-    arrivals: list[int] = []
+def floor(rate_hz: float, priority: int) -> dict:
+    """The bare sleep loop's fraction of ticks and periods at this rate and priority."""
+    out = subprocess.run([sys.executable, '-m', 'benchmarks.sleep_loop', str(rate_hz),
+                          str(priority), str(WINDOW_S)], capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout)
+
+
+def _diagnostics(probe: Probe) -> list[dict]:
     diag: list[dict] = []
+    probe.node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.append(
+        {kv.key: float(kv.value) for kv in m.status[0].values} | {
+            'stamp': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}), 10)
+    return diag
+
+
+def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
+    proc = start('piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}', '-p',
+                 f'executor:={executor}', '-p', f'realtime_priority:={priority}')
+    probe = Probe('timing_probe', message_info=True)
+    received: list[tuple[int, int, int]] = []  # arrival, publisher stamp, sequence number
     try:
-        probe.node.create_subscription(Float64, 'displacement', lambda _m: arrivals.append(
-            time.monotonic_ns()), 1000)
-        probe.node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.append(
-            {kv.key: kv.value for kv in m.status[0].values} | {
-                'stamp': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}), 10)
-        probe.spin_until(lambda: len(arrivals) > 10 and len(diag) > 1, 30.0, 'the stage')
+        probe.node.create_subscription(Float64, 'displacement', lambda _m, info: received.append(
+            (time.monotonic_ns(), info['source_timestamp'], info['publication_sequence_number'])),
+            1000)
+        diag = _diagnostics(probe)
+        probe.spin_until(lambda: len(received) > 10 and len(diag) > 1, 30.0, 'the stage')
         first = dict(diag[-1])
         t_start = time.monotonic_ns()
         cpu0 = cpu_seconds(proc.pid)
@@ -39,62 +62,139 @@ def stage_timing(rate_hz: float, executor: str) -> list:
     finally:
         probe.close()
         stop(proc)
-    inside = np.asarray([t for t in arrivals if t_start <= t < t_end])
-    periods = np.diff(inside) * 1e-6
+    inside = np.asarray([r for r in received if t_start <= r[0] < t_end])
+    arrived, stamps, seq = inside[:, 0], inside[:, 1], inside[:, 2]
+    consecutive = np.diff(seq) == 1  # periods between messages the probe got both of
+    periods = np.diff(stamps)[consecutive] * 1e-6
     clock_s = last['stamp'] - first['stamp']
-    drift_ms = (float(last['model_time_s']) - float(first['model_time_s']) - clock_s) * 1e3
-    late = int(last['late_ticks']) - int(first['late_ticks'])
-    return [f'{rate_hz:g}', executor, inside.size, f'{inside.size / (WINDOW_S * rate_hz):.4f}',
-            f'{np.percentile(periods, 50):.3f}', f'{np.percentile(periods, 99):.3f}',
-            f'{periods.max():.2f}', late, f'{clock_s:.2f}', f'{drift_ms:+.3f}', f'{cpu:.2f}']
+    return {'published': int(seq[-1] - seq[0] + 1), 'received': arrived.size,
+            'fraction': (seq[-1] - seq[0] + 1) / (WINDOW_S * rate_hz),
+            'p50': np.percentile(periods, 50), 'p99': np.percentile(periods, 99),
+            'max': periods.max(),
+            'arrival_p99': np.percentile(np.diff(arrived)[consecutive] * 1e-6, 99),
+            'late': int(last['late_ticks'] - first['late_ticks']), 'clock_s': clock_s,
+            'drift_ms': (last['model_time_s'] - first['model_time_s'] - clock_s) * 1e3,
+            'cpu': cpu}
+
+
+def timing_table() -> None:
+    cases = [(rate, ex, PRIORITY) for rate in (1000.0, 2000.0, 5000.0)
+             for ex in ('events', 'single')] + [(1000.0, 'events', 0)]
+    floors = {(rate, prio): floor(rate, prio) for rate, _, prio in cases}
+    rows = []
+    for rate, ex, prio in cases:
+        r, f = stage_timing(rate, ex, prio), floors[rate, prio]
+        rows.append([f'{rate:g}', ex, _scheduling(prio), r['published'],
+                     f'{r["fraction"]:.4f}', f'{f["fraction"]:.4f}',
+                     f'{r["p50"]:.3f}', f'{r["p99"]:.3f}', f'{f["p99"]:.3f}',
+                     f'{r["max"]:.2f}', f'{r["arrival_p99"]:.3f}', r['late'],
+                     f'{r["clock_s"]:.2f}', f'{r["drift_ms"]:+.3f}', f'{r["cpu"]:.2f}'])
+    write_table('node_timing', f'Stage timing over DDS, {WINDOW_S:g} s per row',
+                ['rate [Hz]', 'executor', 'scheduling', 'published', 'fraction of ticks',
+                 'floor: fraction', 'period p50 [ms]', 'period p99 [ms]', 'floor: p99 [ms]',
+                 'period max [ms]', 'arrival p99 [ms]', 'late ticks (caught up)',
+                 'clock span [s]', 'model time - clock [ms]', 'stage CPU [cores]'], rows,
+                'Published: the span of DDS publication sequence numbers of `displacement` '
+                'seen by a probe in another process within the window; periods: the '
+                'publisher\'s DDS source timestamps of consecutive messages; arrival p99: '
+                'the same periods as seen by the probe\'s callbacks (adds the probe\'s own '
+                'jitter). Floor: a bare Python loop sleeping to each deadline at the same rate '
+                'and scheduling, in a process of its own, run by this benchmark just before: '
+                'what this machine allows a periodic Python task. Model time - clock: model '
+                'time advanced minus clock time passed between two diagnostics messages about '
+                '10 s apart. Targets at 1 kHz: >= 0.999 of ticks, p99 <= 1.3 ms.')
 
 
 def latency(n: int = 200) -> list:
     proc = start('piezo_ros.nodes.stage', '-p', 'rate_hz:=1000.0')
-    probe = Probe('latency_probe')
-    state = {'x': 0.0, 't': 0}
+    probe = Probe('latency_probe', message_info=True)
+    state = {'x': 0.0, 'received': 0, 'callback': 0}
     try:
-        def on_x(msg: Float64) -> None:
-            state['x'], state['t'] = msg.data, time.monotonic_ns()
+        def on_x(msg: Float64, info: dict) -> None:
+            state.update(x=msg.data, received=info['received_timestamp'], callback=time.time_ns())
         probe.node.create_subscription(Float64, 'displacement', on_x, 10)
         pub = probe.node.create_publisher(Float64, 'voltage', 10)
         reset = probe.node.create_client(Trigger, 'reset')
         probe.spin_until(lambda: reset.service_is_ready() and pub.get_subscription_count(),
                          30.0, 'the stage')
-        samples = []
+        received, callback = [], []
         for _ in range(n):
-            future = reset.call_async(Trigger.Request())
-            probe.spin_until(future.done, 5.0, 'reset')
+            probe.call(reset, Trigger.Request(), 10.0, 'reset')
             probe.spin_until(lambda: state['x'] == 0.0, 5.0, 'rest')
-            t0 = time.monotonic_ns()
+            t0 = time.time_ns()
             pub.publish(Float64(data=50.0))
             probe.spin_until(lambda: state['x'] > 0.0, 5.0, 'a response')
-            samples.append((state['t'] - t0) * 1e-6)
+            received.append((state['received'] - t0) * 1e-6)
+            callback.append((state['callback'] - t0) * 1e-6)
             pub.publish(Float64(data=0.0))
     finally:
         probe.close()
         stop(proc)
-    s = np.asarray(samples)
-    return [n, f'{np.percentile(s, 50):.3f}', f'{np.percentile(s, 99):.3f}', f'{s.max():.2f}']
+    r, c = np.asarray(received), np.asarray(callback)
+    return [n, f'{np.percentile(r, 50):.3f}', f'{np.percentile(r, 99):.3f}', f'{r.max():.2f}',
+            f'{np.percentile(c, 50):.3f}', f'{np.percentile(c, 99):.3f}']
+
+
+def flood(priority: int, rate_hz: float = 10_000.0) -> list:
+    """10 kHz voltage commands into the 1 kHz stage for WINDOW_S while everything is recorded."""
+    bag = Path(tempfile.mkdtemp(prefix='piezo_bench_')) / 'flood'
+    stage = start('piezo_ros.nodes.stage', '-p', f'realtime_priority:={priority}')
+    recorder = start('piezo_ros.nodes.recorder', '-p', f'output:={bag}')
+    probe = Probe('flooder')
+    try:
+        diag = _diagnostics(probe)
+        pub = probe.node.create_publisher(Float64, 'voltage', KEEP_ALL)
+        probe.spin_until(lambda: pub.get_subscription_count() >= 2 and len(diag) > 1, 30.0,
+                         'stage and recorder')
+        probe.spin_for(1.0)  # the recorder subscribes to the stage's topics as it finds them
+        first, rss0 = dict(diag[-1]), rss_kib(stage.pid)
+        n, batch, t0 = int(rate_hz * WINDOW_S), 10, time.perf_counter()
+        for i in range(0, n, batch):
+            for j in range(i, i + batch):
+                pub.publish(Float64(data=50.0 + 40.0 * np.sin(j * 1e-3)))
+            probe.executor.spin_once(timeout_sec=0)
+            time.sleep(max(0.0, t0 + (i + batch) / rate_hz - time.perf_counter()))
+        pub.wait_for_all_acked()
+        count = len(diag)
+        probe.spin_until(lambda: len(diag) > count + 1, 5.0, 'diagnostics after the flood')
+        last, rss1 = diag[-1], rss_kib(stage.pid)
+    finally:
+        probe.close()
+        stop(stage)
+        stop(recorder)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    recorded = {t['topic_metadata']['name']: t['message_count']
+                for t in meta['topics_with_message_count']}
+    span = last['stamp'] - first['stamp']
+    return [_scheduling(priority), f'{(last["ticks"] - first["ticks"]) / (span * 1000.0):.4f}',
+            int(last['late_ticks'] - first['late_ticks']),
+            f'{(last["model_time_s"] - first["model_time_s"] - span) * 1e3:+.3f}',
+            n, recorded.get('/voltage', 0), f'{(rss1 - rss0) / 1024:+.1f}']
+
+
+def _scheduling(priority: int) -> str:
+    return f'FIFO {priority}' if priority else 'normal'
 
 
 def main() -> None:
-    rows = [stage_timing(rate, ex) for rate in (1000.0, 2000.0, 5000.0)
-            for ex in ('events', 'single')]
-    write_table('node_timing', f'Stage timing over DDS, {WINDOW_S:g} s per row',
-                ['rate [Hz]', 'executor', 'messages', 'fraction of ticks', 'period p50 [ms]',
-                 'period p99 [ms]', 'period max [ms]', 'late ticks (caught up)',
-                 'clock span [s]', 'model time - clock [ms]', 'stage CPU [cores]'], rows,
-                'Messages and periods: displacement arrivals in another process within the '
-                'window. Model time - clock: model time advanced minus clock time passed '
-                'between two diagnostics messages about 10 s apart (within one period '
-                'when physical time keeps up). Targets at 1 kHz: >= 0.999 of ticks, '
-                'p99 <= 1.3 ms.')
+    timing_table()
     write_table('latency', 'Voltage command to first displacement reflecting it (1 kHz)',
-                ['probes', 'p50 [ms]', 'p99 [ms]', 'max [ms]'], [latency()],
-                'The stage applies a command at the next step boundary and the displacement '
-                'moves one step later (zero-order hold): 1-2 periods by design. '
-                'Target p99 <= 2 ms.')
+                ['probes', 'p50 [ms]', 'p99 [ms]', 'max [ms]', 'callback p50 [ms]',
+                 'callback p99 [ms]'], [latency()],
+                'From just before the probe publishes a voltage to the DDS reception time '
+                '(rmw received timestamp) of the first displacement that moved; callback: to '
+                'the probe\'s callback instead. The stage applies a command at the next step '
+                'boundary, as a DAC would, and the displacement moves one step later: 1-2 '
+                'periods by design, plus transport. Target p99 <= 2 ms.')
+    write_table('flood', f'10 kHz voltage commands for {WINDOW_S:g} s into the 1 kHz stage, '
+                'everything recorded',
+                ['stage scheduling', 'fraction of ticks', 'late ticks (caught up)',
+                 'model time - clock [ms]', 'commands sent', 'commands recorded',
+                 'stage memory growth [MiB]'],
+                [flood(PRIORITY), flood(0)],
+                'Stage, recorder (all topics) and the flooding publisher are three processes on '
+                'this machine. Fraction of ticks: the stage\'s own tick count over clock time. '
+                'Target (issue 6): >= 0.99 of ticks, no loss, flat memory.')
 
 
 if __name__ == '__main__':

@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
@@ -36,14 +37,25 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-class Probe:
-    """A node of this process spun by an EventsExecutor."""
+def rss_kib(pid: int) -> int:
+    """Resident memory of a process [KiB]."""
+    for line in open(f'/proc/{pid}/status'):
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1])
+    raise RuntimeError(f'no VmRSS for process {pid}')
 
-    def __init__(self, name: str) -> None:
+
+class Probe:
+    """A node of this process spun by an EventsExecutor, or by a SingleThreadedExecutor
+    where callbacks take the message info (rclpy 7.1's EventsExecutor fails on those).
+    """
+
+    def __init__(self, name: str, message_info: bool = False) -> None:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = Node(name, context=self.context)
-        self.executor = EventsExecutor(context=self.context)
+        self.executor = (SingleThreadedExecutor if message_info else EventsExecutor)(
+            context=self.context)
         self.executor.add_node(self.node)
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
@@ -52,6 +64,19 @@ class Probe:
             if time.monotonic() > deadline:
                 raise TimeoutError(f'timed out waiting for {what}')
             self.executor.spin_once(timeout_sec=0.01)
+
+    def call(self, client, request, timeout_s: float, what: str):
+        """A service call, sent again each second until answered: Fast-DDS can drop the
+        first response while the client's reader is still being matched."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            future = client.call_async(request)
+            try:
+                self.spin_until(future.done, 1.0, what)
+                return future.result()
+            except TimeoutError:
+                client.remove_pending_request(future)
+        raise TimeoutError(f'timed out waiting for {what}')
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds

@@ -10,7 +10,7 @@ def main() -> None:
     bench_model.step_cost()
     bench_nodes.main()
     bench_recorder.main()
-    names = ('model_accuracy', 'step_cost', 'node_timing', 'latency', 'recorder')
+    names = ('model_accuracy', 'step_cost', 'node_timing', 'latency', 'flood', 'recorder')
     (OUT / 'README.md').write_text('# Benchmark results\n\n' + '\n'.join(
         (OUT / f'{n}.md').read_text() for n in names))
     print(f'tables written to {OUT}/')
