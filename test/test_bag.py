@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import shutil
 import struct
+import threading
 
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
 from rclpy.serialization import serialize_message
 
-from piezo_ros.core.bag import BagError, BagWriter, message_definition, read_topic, recover_bag
+from piezo_ros.core.bag import (BackgroundWriter, BagError, BagWriter, message_definition,
+                                read_topic, recover_bag)
 from piezo_ros.core.bag.metadata import qos_yaml
 
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
@@ -177,3 +179,47 @@ def test_read_topic_errors(tmp_path):
         read_topic(bag, 'missing')
     with pytest.raises(BagError, match='compression must be one of'):
         BagWriter(tmp_path / 'c', compression='gzip')
+
+
+class StalledDisk(BagWriter):
+    """A BagWriter whose flushes wait until released, like a slow disk."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.release = threading.Event()
+        self.flushing = threading.Event()
+
+    def flush(self) -> None:
+        self.flushing.set()
+        assert self.release.wait(timeout=30.0)
+        super().flush()
+
+
+def test_background_writer_keeps_taking_messages_while_the_disk_stalls(tmp_path):
+    writer = StalledDisk(tmp_path / 'stalled', flush_interval_s=1e-6)
+    writer.open()
+    bag = BackgroundWriter(writer)
+    bag.add_topic('/voltage', FLOAT64, message_definition(FLOAT64), RELIABLE_VOLATILE)
+    bag.write('/voltage', cdr_float64(-1.0), T0)
+    assert writer.flushing.wait(timeout=30.0)  # the writing thread is stuck in a flush
+    write_numbers(bag, '/voltage', range(5000), t0=T0 + 1)  # the caller is not held up
+    assert writer.counts == {'/voltage': 1}
+    writer.release.set()
+    bag.close()
+    assert bag.error is None
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'stalled')['/voltage']]
+    assert values == [-1.0] + list(range(5000))
+
+
+def test_background_writer_stops_at_the_first_error_and_keeps_what_came_before(tmp_path):
+    writer = BagWriter(tmp_path / 'error')
+    writer.open()
+    bag = BackgroundWriter(writer)
+    bag.add_topic('/voltage', FLOAT64, message_definition(FLOAT64))
+    write_numbers(bag, '/voltage', range(100))
+    bag.write('/unknown', cdr_float64(0.0), T0 + 10**9)  # never added: BagError
+    write_numbers(bag, '/voltage', range(100, 200), t0=T0 + 2 * 10**9)
+    bag.close()
+    assert isinstance(bag.error, BagError) and 'was not added' in str(bag.error)
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'error')['/voltage']]
+    assert values == list(range(100))

@@ -17,7 +17,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.bag import BagError, BagWriter, message_definition
+from piezo_ros.core.bag import BackgroundWriter, BagError, BagWriter, message_definition
 from piezo_ros.core.bag.metadata import qos_yaml
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare
@@ -76,12 +76,13 @@ class RecorderNode(Node):
         self._p = declare(self, PARAMETERS)
         output = self._p['output'] or time.strftime('runs/piezo_%Y_%m_%d-%H_%M_%S')
         self.finished = Future()
-        self._writer = BagWriter(
+        writer = BagWriter(
             Path(output), compression=self._p['compression'],
             flush_interval_s=self._p['flush_interval_s'],
             max_bag_size_bytes=self._p['max_bag_size_bytes'],
             max_bag_duration_s=self._p['max_bag_duration_s'])
-        self._writer.open()  # BagError (existing path, ...) ends start-up with its message
+        writer.open()  # BagError (existing path, ...) ends start-up with its message
+        self._writer = BackgroundWriter(writer)
         self._wanted = {self.resolve_topic_name(t) for t in self._p['topics']}
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()
@@ -96,7 +97,7 @@ class RecorderNode(Node):
         self.create_service(Trigger, 'stop', self._on_stop)
         self._discover()
         self.create_timer(self._p['discovery_period_s'], self._discover)
-        self.create_timer(min(0.1, self._p['flush_interval_s'] / 2), self._flush)
+        self.create_timer(0.1, self._check_writing)
         if self._p['duration_s'] > 0.0:
             self._stop_timer = self.create_timer(self._p['duration_s'], self.close)
         self.get_logger().info(f'recording to {self._writer.path}')
@@ -108,7 +109,7 @@ class RecorderNode(Node):
 
     @property
     def received(self) -> dict[str, int]:
-        """Messages received (and written) per topic."""
+        """Messages received per topic (all written, unless writing failed)."""
         return dict(self._received)
 
     @property
@@ -131,6 +132,7 @@ class RecorderNode(Node):
             self._writer.close()
         except OSError as exc:
             self.get_logger().error(f'closing {self._writer.path} failed: {exc}')
+        self._report_error()
         counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._received.items())) or 'none'
         self.get_logger().info(f'closed {self._writer.path}; messages per topic: {counts}')
         self.finished.set_result(dict(self._received))
@@ -186,38 +188,30 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording {topic} ({msgtype})')
 
     def _on_message(self, topic: str, sub, data: bytes) -> None:
-        if not self.finished.done() and not self._write_queued(topic, sub, data):
-            self.close()
+        if not self.finished.done():
+            self._write_queued(topic, sub, data)
 
-    def _write_queued(self, topic: str, sub, data: bytes | None) -> bool:
-        """Write data and every message already queued on sub.
-
-        Returns False if writing failed (the error is logged).
-        """
+    def _write_queued(self, topic: str, sub, data: bytes | None) -> None:
+        """Queue data and every message already waiting on sub for writing."""
         clock = self.get_clock()
-        try:
-            if data is not None:
-                self._write(topic, data, clock.now().nanoseconds)
-            for more in queued(sub):
-                self._write(topic, more, clock.now().nanoseconds)
-        except (OSError, BagError) as exc:
-            self.get_logger().error(f'writing {topic} to {self._writer.path} failed: {exc}; '
-                                    'stopping the recording, the bag keeps what came before')
-            return False
-        return True
+        if data is not None:
+            self._write(topic, data, clock.now().nanoseconds)
+        for more in queued(sub):
+            self._write(topic, more, clock.now().nanoseconds)
 
     def _write(self, topic: str, data: bytes, log_time_ns: int) -> None:
         self._writer.write(topic, data, log_time_ns)
         self._received[topic] += 1
 
-    def _flush(self) -> None:
-        if self.finished.done():
-            return
-        try:
-            self._writer.flush_if_due()
-        except (OSError, BagError) as exc:
-            self.get_logger().error(f'flushing {self._writer.path} failed: {exc}; stopping')
+    def _check_writing(self) -> None:
+        if not self.finished.done() and self._writer.error is not None:
             self.close()
+
+    def _report_error(self) -> None:
+        if self._writer.error is not None:
+            self.get_logger().error(
+                f'writing to {self._writer.path} failed: {self._writer.error}; the recording '
+                'stopped there, the bag keeps what came before')
 
     def _request_parameters(self, name: str) -> None:
         client = self._param_clients[name]
