@@ -50,15 +50,14 @@ def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
             1000)
         diag = _diagnostics(probe)
         probe.spin_until(lambda: len(received) > 10 and len(diag) > 1, 30.0, 'the stage')
-        first = dict(diag[-1])
+        first = len(diag)
         t_start = time.monotonic_ns()
         cpu0 = cpu_seconds(proc.pid)
         probe.spin_for(WINDOW_S)
         t_end = time.monotonic_ns()
         cpu = (cpu_seconds(proc.pid) - cpu0) / WINDOW_S
-        n = len(diag)
-        probe.spin_until(lambda: len(diag) > n, 5.0, 'a diagnostics message')
-        last = diag[-1]
+        probe.spin_until(lambda: len(diag) > first + WINDOW_S, 5.0, 'diagnostics')
+        window = diag[first - 1:]
     finally:
         probe.close()
         stop(proc)
@@ -66,14 +65,17 @@ def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
     arrived, stamps, seq = inside[:, 0], inside[:, 1], inside[:, 2]
     consecutive = np.diff(seq) == 1  # periods between messages the probe got both of
     periods = np.diff(stamps)[consecutive] * 1e-6
-    clock_s = last['stamp'] - first['stamp']
+    # clock minus model time when each diagnostics message went out: one period plus the
+    # lateness of the tick due then, if model time keeps up; growing, if it drifted
+    behind = np.asarray([d['stamp'] - d['model_time_s'] for d in window]) * 1e3
     return {'published': int(seq[-1] - seq[0] + 1), 'received': arrived.size,
             'fraction': (seq[-1] - seq[0] + 1) / (WINDOW_S * rate_hz),
             'p50': np.percentile(periods, 50), 'p99': np.percentile(periods, 99),
             'max': periods.max(),
             'arrival_p99': np.percentile(np.diff(arrived)[consecutive] * 1e-6, 99),
-            'late': int(last['late_ticks'] - first['late_ticks']), 'clock_s': clock_s,
-            'drift_ms': (last['model_time_s'] - first['model_time_s'] - clock_s) * 1e3,
+            'late': int(window[-1]['late_ticks'] - window[0]['late_ticks']),
+            'span_s': window[-1]['stamp'] - window[0]['stamp'],
+            'behind_first': behind[0], 'behind_last': behind[-1], 'behind_max': behind.max(),
             'cpu': cpu}
 
 
@@ -88,21 +90,25 @@ def timing_table() -> None:
                      f'{r["fraction"]:.4f}', f'{f["fraction"]:.4f}',
                      f'{r["p50"]:.3f}', f'{r["p99"]:.3f}', f'{f["p99"]:.3f}',
                      f'{r["max"]:.2f}', f'{r["arrival_p99"]:.3f}', r['late'],
-                     f'{r["clock_s"]:.2f}', f'{r["drift_ms"]:+.3f}', f'{r["cpu"]:.2f}'])
+                     f'{r["span_s"]:.2f}', f'{r["behind_first"]:.3f}',
+                     f'{r["behind_last"]:.3f}', f'{r["behind_max"]:.3f}', f'{r["cpu"]:.2f}'])
     write_table('node_timing', f'Stage timing over DDS, {WINDOW_S:g} s per row',
                 ['rate [Hz]', 'executor', 'scheduling', 'published', 'fraction of ticks',
                  'floor: fraction', 'period p50 [ms]', 'period p99 [ms]', 'floor: p99 [ms]',
                  'period max [ms]', 'arrival p99 [ms]', 'late ticks (caught up)',
-                 'clock span [s]', 'model time - clock [ms]', 'stage CPU [cores]'], rows,
+                 'clock span [s]', 'clock - model time: first [ms]', 'last [ms]', 'max [ms]',
+                 'stage CPU [cores]'], rows,
                 'Published: the span of DDS publication sequence numbers of `displacement` '
                 'seen by a probe in another process within the window; periods: the '
                 'publisher\'s DDS source timestamps of consecutive messages; arrival p99: '
                 'the same periods as seen by the probe\'s callbacks (adds the probe\'s own '
                 'jitter). Floor: a bare Python loop sleeping to each deadline at the same rate '
                 'and scheduling, in a process of its own, run by this benchmark just before: '
-                'what this machine allows a periodic Python task. Model time - clock: model '
-                'time advanced minus clock time passed between two diagnostics messages about '
-                '10 s apart. Targets at 1 kHz: >= 0.999 of ticks, p99 <= 1.3 ms.')
+                'what this machine allows a periodic Python task. Clock - model time: at each '
+                'diagnostics message (1 Hz) over the clock span, the clock minus the model time '
+                'it reports; at most one period plus the lateness of the tick due then when '
+                'physical time keeps up, growing when it drifts. Targets at 1 kHz: >= 0.999 of '
+                'ticks, p99 <= 1.3 ms; physical time exact.')
 
 
 def latency(n: int = 200) -> list:
@@ -168,7 +174,8 @@ def flood(priority: int, rate_hz: float = 10_000.0) -> list:
     span = last['stamp'] - first['stamp']
     return [_scheduling(priority), f'{(last["ticks"] - first["ticks"]) / (span * 1000.0):.4f}',
             int(last['late_ticks'] - first['late_ticks']),
-            f'{(last["model_time_s"] - first["model_time_s"] - span) * 1e3:+.3f}',
+            f'{(first["stamp"] - first["model_time_s"]) * 1e3:.3f}',
+            f'{(last["stamp"] - last["model_time_s"]) * 1e3:.3f}',
             n, recorded.get('/voltage', 0), f'{(rss1 - rss0) / 1024:+.1f}']
 
 
@@ -183,13 +190,14 @@ def main() -> None:
                  'callback p99 [ms]'], [latency()],
                 'From just before the probe publishes a voltage to the DDS reception time '
                 '(rmw received timestamp) of the first displacement that moved; callback: to '
-                'the probe\'s callback instead. The stage applies a command at the next step '
-                'boundary, as a DAC would, and the displacement moves one step later: 1-2 '
-                'periods by design, plus transport. Target p99 <= 2 ms.')
+                'the probe\'s callback instead. The stage applies a command at its arrival '
+                'instant, so the next tick shows it: up to one period, plus transport both ways. '
+                'Target p99 <= 2 ms.')
     write_table('flood', f'10 kHz voltage commands for {WINDOW_S:g} s into the 1 kHz stage, '
                 'everything recorded',
                 ['stage scheduling', 'fraction of ticks', 'late ticks (caught up)',
-                 'model time - clock [ms]', 'commands sent', 'commands recorded',
+                 'clock - model time: before [ms]', 'after [ms]', 'commands sent',
+                 'commands recorded',
                  'stage memory growth [MiB]'],
                 [flood(PRIORITY), flood(0)],
                 'Stage, recorder (all topics) and the flooding publisher are three processes on '

@@ -74,9 +74,9 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
                 {kv.key: float(kv.value) for kv in m.status[0].values}
                 | {'clock_s': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}), 10)
             pub = node.create_publisher(Float64, 'voltage', KEEP_ALL)
-            g.wait_for(lambda: recorder_follows(node, ['/voltage', '/displacement']) and diag,
-                       timeout_s=30.0, what='stage and recorder')
-            rss_start, first = rss_kib(stage.pid), dict(diag[-1])
+            g.wait_for(lambda: recorder_follows(node, ['/voltage', '/displacement'])
+                       and len(diag) >= 3, timeout_s=30.0, what='stage and recorder')
+            rss_start, before = rss_kib(stage.pid), list(diag)
             n, batch, start = int(rate * seconds), 10, time.perf_counter()
             for i in range(0, n, batch):  # 10 commands every millisecond
                 for j in range(i, i + batch):
@@ -85,16 +85,20 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
                 time.sleep(max(0.0, start + (i + batch) / rate - time.perf_counter()))
             assert pub.wait_for_all_acked()
             count = len(diag)
-            g.wait_for(lambda: len(diag) > count + 1, what='diagnostics after the flood')
-            last, rss_end = diag[-1], rss_kib(stage.pid)
+            g.wait_for(lambda: len(diag) >= count + 3, what='diagnostics after the flood')
+            after, rss_end = diag[count:], rss_kib(stage.pid)
     finally:
         end(stage)
         assert end(recorder) == 0
     # physical time keeps up exactly however many ticks the flood costs (late ticks are
-    # caught up): model time advanced equals clock time passed, to within one 1 ms step
-    assert abs((last['model_time_s'] - first['model_time_s'])
-               - (last['clock_s'] - first['clock_s'])) <= 1e-3
-    assert last['rejected_commands'] == 0 and last['ticks'] > first['ticks']
+    # caught up): clock minus model time is the same before and after, to within one 1 ms
+    # step. Each diagnostics message adds the lateness of the tick due then, so the least
+    # of three on each side is compared.
+
+    def behind(messages: list[dict]) -> float:
+        return min(m['clock_s'] - m['model_time_s'] for m in messages)
+    assert abs(behind(after) - behind(before)) <= 1e-3
+    assert after[-1]['rejected_commands'] == 0 and after[-1]['ticks'] > before[-1]['ticks']
     assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the flood
     assert counts(bag)['/voltage'] == n  # nothing lost by the recorder
     assert all(np.isfinite(read_topic(bag, 'displacement').values))
