@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import lfilter, lfiltic
+from scipy.signal import lfilter
 
 from piezo_ros.core.discretize import Zoh
 from piezo_ros.core.hysteresis import SERIES_BELOW, crossing, hysteresis_update
@@ -12,10 +12,15 @@ _SCALAR_BELOW = 16  # mean samples per monotone run under which a plain loop is 
 
 def _relaxation(c: float, w: np.ndarray) -> np.ndarray:
     """(1 - exp(-c w)) / c elementwise, by its series where c w is tiny (as hysteresis.py)."""
+    if c == 0.0:
+        return w
     x = c * w
-    with np.errstate(divide='ignore', invalid='ignore'):
-        exact = -np.expm1(-x) / c if c != 0.0 else w
-    return np.where(np.abs(x) < SERIES_BELOW, w * (1.0 - x / 2.0 + x * x / 6.0), exact)
+    out = -np.expm1(-x) / c
+    small = np.abs(x) < SERIES_BELOW
+    if small.any():
+        xs = x[small]
+        out[small] = w[small] * (1.0 - xs / 2.0 + xs * xs / 6.0)
+    return out
 
 
 def hysteresis_path(u: np.ndarray, u0: float, z0: float, alpha_d: float, beta: float,
@@ -71,10 +76,11 @@ def linear_response(force: np.ndarray, c: Zoh, x0: float,
         return x, v
     x[1] = c.p00 * x0 + c.p01 * v0 + c.g0 * force[0]
     v[1] = c.p10 * x0 + c.p11 * v0 + c.g1 * force[0]
-    a = [1.0, -(c.p00 + c.p11), c.p00 * c.p11 - c.p01 * c.p10]
-    for out, b in ((x, [c.g0, c.p01 * c.g1 - c.p11 * c.g0]),
-                   (v, [c.g1, c.p10 * c.g0 - c.p00 * c.g1])):
+    a1, a2 = -(c.p00 + c.p11), c.p00 * c.p11 - c.p01 * c.p10
+    for out, b in ((x, (c.g0, c.p01 * c.g1 - c.p11 * c.g0)),
+                   (v, (c.g1, c.p10 * c.g0 - c.p00 * c.g1))):
         if n > 2:
-            zi = lfiltic(b, a, y=[out[1], out[0]], x=[force[0]])
-            out[2:], _ = lfilter(b, a, force[1:n - 1], zi=zi)
+            # the filter's state after out[0], out[1] with force[0] in (transposed direct form)
+            zi = np.array([b[1] * force[0] - a1 * out[1] - a2 * out[0], -a2 * out[1]])
+            out[2:], _ = lfilter(b, (1.0, a1, a2), force[1:n - 1], zi=zi)
     return x, v
