@@ -62,9 +62,9 @@ def adaptive(u: np.ndarray, dt: float, method: str, rtol: float | None = None) -
 
 
 def timed(fn, *args) -> tuple[np.ndarray, float]:
-    """Result and best wall time of up to five runs (fewer once 0.5 s have been spent)."""
+    """Result and best wall time of up to 200 runs, fewer once 0.5 s have been spent."""
     best, spent = float('inf'), 0.0
-    for _ in range(5):
+    for _ in range(200):
         start = time.perf_counter()
         result = fn(*args)
         elapsed = time.perf_counter() - start
@@ -99,8 +99,8 @@ def accuracy() -> None:
                  'time / this model'], rows,
                 'Error against LSODA at rtol 1e-11 on the same held input (test/reference.py). '
                 'Euler, RK4 and solve_ivp can only take a sampled input as a ramp over the step. '
-                'Wall time: best of up to five runs. Targets: this model <= 1e-6 of peak at '
-                'every dt, >= 1000x faster than Radau at rtol 1e-8.')
+                'Wall time: best of up to 200 runs (fewer once 0.5 s are spent). Targets: this '
+                'model <= 1e-6 of peak at every dt, >= 1000x faster than Radau at rtol 1e-8.')
 
 
 def step_cost() -> None:
