@@ -22,8 +22,8 @@ EXECUTORS = ('events', 'single')
 def make_executor(node: Node) -> Executor:
     """The executor named by the node's `executor` parameter, if it has one; else events.
 
-    rclpy's EventsExecutor needs about a third of the CPU of the SingleThreadedExecutor
-    per timer tick (see benchmarks/), which is what keeps a 1 kHz node on time.
+    rclpy's EventsExecutor needs about 60 % of the CPU of the SingleThreadedExecutor per
+    timer tick and holds 2-5 kHz where the other falls behind (see benchmarks/).
     """
     kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'events'
     return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
