@@ -34,7 +34,7 @@ def floor(rate_hz: float, priority: int) -> dict:
 def _diagnostics(probe: Probe) -> list[dict]:
     diag: list[dict] = []
     probe.node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.append(
-        {kv.key: float(kv.value) for kv in m.status[0].values} | {
+        {kv.key: float(kv.value) for kv in m.status[0].values if kv.key != 'scheduling'} | {
             'stamp': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}), 10)
     return diag
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -70,3 +71,8 @@ def graph(args: list[str] | None = None) -> Iterator[Graph]:
             yield g
         finally:
             g.close()
+
+
+def fifo_allowed() -> bool:
+    """Whether processes started here may use SCHED_FIFO (CAP_SYS_NICE or an rtprio limit)."""
+    return subprocess.run(['chrt', '-f', '1', 'true'], capture_output=True).returncode == 0

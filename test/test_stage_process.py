@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from ros_helpers import graph
+from ros_helpers import fifo_allowed, graph
 from std_msgs.msg import Float64
 
 from piezo_ros.core import StageParams
@@ -57,10 +58,6 @@ def test_process_settles_to_the_static_gain_and_stops_cleanly(sig):
     assert 'Traceback' not in out
 
 
-def fifo_allowed() -> bool:
-    return subprocess.run(['chrt', '-f', '1', 'true'], capture_output=True).returncode == 0
-
-
 def policies(pid: int) -> set[tuple[int, int]]:
     """(policy, priority) of every thread of a process."""
     out = set()
@@ -72,8 +69,9 @@ def policies(pid: int) -> set[tuple[int, int]]:
     return out
 
 
-def run_until_publishing(command: list[str]) -> tuple[set[tuple[int, int]], int, str]:
-    """Start a stage, wait for its displacement over DDS, note its threads' scheduling, stop."""
+def run_until_publishing(command: list[str]) -> tuple[set[tuple[int, int]], str, int, str]:
+    """Start a stage, wait for its displacement and diagnostics over DDS, note its threads'
+    scheduling and the one it reports, stop it."""
     proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
     try:
@@ -81,33 +79,38 @@ def run_until_publishing(command: list[str]) -> tuple[set[tuple[int, int]], int,
             node = g.add(Node('scheduling_probe', context=g.context))
             x: list[float] = []
             node.create_subscription(Float64, 'displacement', lambda m: x.append(m.data), 10)
-            g.wait_for(lambda: len(x) > 10, timeout_s=30.0, what='the stage publishing')
+            reported: list[str] = []
+            node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: reported.extend(
+                kv.value for kv in m.status[0].values if kv.key == 'scheduling'), 10)
+            g.wait_for(lambda: len(x) > 10 and reported, timeout_s=30.0,
+                       what='the stage publishing')
             seen = policies(proc.pid)
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:
             proc.kill()
-    return seen, proc.returncode, out
+    return seen, reported[-1], proc.returncode, out
 
 
 @pytest.mark.skipif(not fifo_allowed(), reason='SCHED_FIFO is not allowed here (no CAP_SYS_NICE '
                     'or rtprio limit); the fallback is tested below')
 def test_stage_runs_every_thread_under_fifo_by_default_and_normally_on_request():
-    seen, rc, out = run_until_publishing(stage_command())
+    seen, reported, rc, out = run_until_publishing(stage_command())
     assert rc == 0 and seen == {(os.SCHED_FIFO, 50)}, out
-    assert 'running under SCHED_FIFO priority 50' in out
-    seen, rc, out = run_until_publishing(stage_command() + ['--ros-args', '-p',
-                                                            'realtime_priority:=0'])
+    assert 'running under SCHED_FIFO priority 50' in out and reported == 'SCHED_FIFO 50'
+    seen, reported, rc, out = run_until_publishing(
+        stage_command() + ['--ros-args', '-p', 'realtime_priority:=0'])
     assert rc == 0 and {policy for policy, _ in seen} == {os.SCHED_OTHER}, out
-    assert 'SCHED_FIFO' not in out
+    assert 'SCHED_FIFO' not in out and reported == 'normal'
 
 
 def test_stage_without_the_privilege_warns_and_runs_with_normal_scheduling():
     # without CAP_SYS_NICE (and with root's default rtprio limit of 0) SCHED_FIFO is refused
     drop = ['setpriv', '--bounding-set', '-sys_nice'] if fifo_allowed() else []
-    seen, rc, out = run_until_publishing(drop + stage_command())
+    seen, reported, rc, out = run_until_publishing(drop + stage_command())
     assert rc == 0 and {policy for policy, _ in seen} == {os.SCHED_OTHER}, out
+    assert reported == 'normal'
     assert 'could not run under SCHED_FIFO priority 50 (Operation not permitted)' in out
 
 

@@ -10,7 +10,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
-from ros_helpers import graph
+from ros_helpers import fifo_allowed, graph
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
@@ -167,4 +167,6 @@ def test_exit_when_done_ends_the_process_after_the_final_value():
         out = proc.stdout.read()
         assert proc.returncode == 0, out
         assert 'done after 1 cycle(s)' in out
+        assert ('running under SCHED_FIFO priority 50' if fifo_allowed()
+                else 'could not run under SCHED_FIFO priority 50') in out
         assert max(values) > 79.0 and len(values) > 200  # the whole 0.25 s cycle arrived

@@ -29,3 +29,10 @@ def use_fifo(priority: int) -> None:
             os.sched_setscheduler(tid, os.SCHED_FIFO, param)
         except ProcessLookupError:  # the thread ended meanwhile
             continue
+
+
+def scheduling() -> str:
+    """The calling thread's scheduling, for diagnostics: 'SCHED_FIFO <priority>' or 'normal'."""
+    if os.sched_getscheduler(0) == os.SCHED_FIFO:
+        return f'SCHED_FIFO {os.sched_getparam(0).sched_priority}'
+    return 'normal'

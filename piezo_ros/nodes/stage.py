@@ -17,7 +17,7 @@ from piezo_ros.core.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError, Sta
 from piezo_ros.core.runner import StageRunner
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare, describe, guard
-from piezo_ros.nodes.realtime import PARAMETER as REALTIME
+from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
 from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
@@ -146,7 +146,8 @@ class PiezoStageNode(Node):
         values = {'ticks': self._ticks, 'late_ticks': self._late_ticks,
                   'rejected_commands': f.rejected, 'clamped_commands': f.clamped,
                   'time_jumps_back': r.time_jumps_back,
-                  'model_time_s': (r.t_ns or 0) * 1e-9, 'applied_voltage_v': r.stage.u}
+                  'model_time_s': (r.t_ns or 0) * 1e-9, 'applied_voltage_v': r.stage.u,
+                  'scheduling': scheduling()}
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if not (f.rejected or f.clamped) else DiagnosticStatus.WARN,
             name=self.get_fully_qualified_name(), hardware_id='piezo_stage (simulated)',
