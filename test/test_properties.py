@@ -8,6 +8,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from piezo_ros.core import ParameterError, PiezoStage, StageParams, simulate
+from piezo_ros.core.runner import StageRunner
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
@@ -52,3 +53,32 @@ def test_invalid_parameters_are_rejected_whole(changes):
         assert math.isfinite(value), name
     assert params.m > 0 and params.k > 0 and params.d > 0 and params.b >= 0
     assert params.alpha >= 0 and params.beta >= abs(params.gamma)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 50_000_000), st.floats(-30.0, 150.0)), max_size=40),
+       st.lists(st.integers(0, 50_000_000), max_size=60),
+       st.sampled_from([100_000, 1_000_000, 3_333_333]))
+def test_the_tick_schedule_never_changes_the_result(commands, ticks, period_ns):
+    """However late or irregular the ticks, the state at a grid point is the one of a single
+    catch-up, to round-off (z and u exactly): commands act at their own instants, never at
+    the ticks'."""
+    commands.sort()
+    ticks.sort()
+    end = 50_000_000 - 50_000_000 % period_ns
+    ticked, once = (StageRunner(PiezoStage(dt=period_ns * 1e-9), period_ns) for _ in range(2))
+    ticked.start(0)
+    once.start(0)
+    pending = list(commands)
+    for tick in ticks + [end]:
+        while pending and pending[0][0] <= tick:  # received before the tick that passes them
+            ticked.command(*pending.pop(0))
+        ticked.advance_to(tick)
+    for t_ns, u in commands:
+        once.command(t_ns, u)
+    once.advance_to(end)
+    assert ticked.t_ns == once.t_ns == end
+    a, b = ticked.stage.state, once.stage.state
+    assert (a.u, a.z) == (b.u, b.z)
+    stroke = StageParams().d * 150.0  # round-off against the full stroke [m], its rate [m/s]
+    assert abs(a.x - b.x) <= 1e-12 * stroke and abs(a.v - b.v) <= 1e-12 * stroke * 2000.0
