@@ -145,7 +145,7 @@ def flood(priority: int, rate_hz: float = 10_000.0) -> list:
     """10 kHz voltage commands into the 1 kHz stage for WINDOW_S while everything is recorded."""
     bag = Path(tempfile.mkdtemp(prefix='piezo_bench_')) / 'flood'
     stage = start('piezo_ros.nodes.stage', '-p', f'realtime_priority:={priority}')
-    recorder = start('piezo_ros.nodes.recorder', '-p', f'output:={bag}')
+    recorder = start('piezo_ros.nodes.recorder', '-p', f'output:={bag}', '-p', 'all_topics:=true')
     probe = Probe('flooder')
     try:
         diag = _diagnostics(probe)

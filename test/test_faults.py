@@ -65,7 +65,8 @@ def counts(bag: Path) -> dict[str, int]:
 def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     bag, rate, seconds = tmp_path / 'flood', 10_000.0, 10.0
     stage = node_process('stage', log=tmp_path / 'stage.log')
-    recorder = node_process('recorder', '-p', f'output:={bag}', log=tmp_path / 'rec.log')
+    recorder = node_process('recorder', '-p', f'output:={bag}', '-p', 'all_topics:=true',
+                            log=tmp_path / 'rec.log')
     try:
         with graph() as g:
             node = g.add(Node('flooder', context=g.context))
@@ -100,7 +101,9 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     assert abs(behind(after) - behind(before)) <= 1e-3
     assert after[-1]['rejected_commands'] == 0 and after[-1]['ticks'] > before[-1]['ticks']
     assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the flood
-    assert counts(bag)['/voltage'] == n  # nothing lost by the recorder
+    recorded = counts(bag)
+    assert recorded['/voltage'] == n  # nothing lost by the recorder
+    assert {'/displacement', '/hysteresis', '/applied_voltage', '/diagnostics'} <= set(recorded)
     assert all(np.isfinite(read_topic(bag, 'displacement').values))
 
 
