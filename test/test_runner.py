@@ -78,15 +78,18 @@ def test_time_backwards_integrates_nothing():
     assert runner.stage.x != state.x  # resumes from the held state
 
 
-def test_rate_change_keeps_physical_time():
+def test_rate_change_keeps_physical_time_and_command_instants():
     runner = make()
     runner.command(T0, 70.0)
-    runner.advance_to(T0 + 10 * P + 400_000)
+    runner.advance_to(T0 + 10 * P + 100_000)
+    runner.command(T0 + 10 * P + 200_000, 30.0)  # after the last step, before the change
     runner.set_period(P // 4, T0 + 10 * P + 400_000)  # new grid from 10.4 ms, 0.25 ms steps
     runner.advance_to(T0 + 20_150_000)
     assert runner.t_ns == T0 + 20_150_000
     reference = PiezoStage(dt=1e-3)
     reference.apply(70.0)
-    reference.advance_by(20.15e-3)
+    reference.advance_by(10.2e-3)
+    reference.apply(30.0)
+    reference.advance_by(9.95e-3)
     assert runner.stage.dt == 0.25e-3
     assert runner.stage.x == pytest.approx(reference.x, rel=1e-12)

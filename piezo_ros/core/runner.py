@@ -81,22 +81,26 @@ class StageRunner:
         period = self._period_ns
         end = now_ns - (now_ns - self._origin_ns) % period
         steps = (end - self._t_ns) // period
-        while self._pending and self._pending[0][0] <= end:
-            t_ns, u = self._pending.popleft()
-            self._move_to(t_ns)
-            self.stage.apply(u)
-        self._move_to(end)
+        self._run_to(end)
         return Advance(steps)
 
     def set_period(self, period_ns: int, now_ns: int) -> None:
         """Change the step length, first bringing the model exactly to now_ns."""
         self.advance_to(now_ns)
         if self._t_ns is not None and now_ns > self._t_ns:
-            self._move_to(now_ns)
+            self._run_to(now_ns)
             self._origin_ns = int(now_ns)
-            self._apply_due()
         self._period_ns = int(period_ns)
         self.stage.configure(dt=self._period_ns * 1e-9)
+
+    def _run_to(self, t_ns: int) -> None:
+        """Advance the model exactly to t_ns, applying each command due by then at its
+        own instant."""
+        while self._pending and self._pending[0][0] <= t_ns:
+            at_ns, u = self._pending.popleft()
+            self._move_to(at_ns)
+            self.stage.apply(u)
+        self._move_to(t_ns)
 
     def _move_to(self, t_ns: int) -> None:
         """Advance the model exactly to t_ns: in whole steps from grid point to grid point,
