@@ -68,7 +68,7 @@ def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
     # clock minus model time when each diagnostics message went out: one period plus the
     # lateness of the tick due then, if model time keeps up; growing, if it drifted
     behind = np.asarray([d['stamp'] - d['model_time_s'] for d in window]) * 1e3
-    return {'published': int(seq[-1] - seq[0] + 1), 'received': arrived.size,
+    return {'published': int(seq[-1] - seq[0] + 1),
             'fraction': (seq[-1] - seq[0] + 1) / (WINDOW_S * rate_hz),
             'p50': np.percentile(periods, 50), 'p99': np.percentile(periods, 99),
             'max': periods.max(),
