@@ -23,12 +23,16 @@ PRIORITY = 50  # the stage's default realtime_priority
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def floor(rate_hz: float, priority: int) -> dict:
-    """The bare sleep loop's fraction of ticks and periods at this rate and priority."""
-    out = subprocess.run([sys.executable, '-m', 'benchmarks.sleep_loop', str(rate_hz),
-                          str(priority), str(WINDOW_S)], capture_output=True, text=True,
-                         check=True)
-    return json.loads(out.stdout)
+def start_floor(rate_hz: float, priority: int) -> subprocess.Popen:
+    """The bare sleep loop at this rate and priority, for WINDOW_S, as a process."""
+    return subprocess.Popen([sys.executable, '-m', 'benchmarks.sleep_loop', str(rate_hz),
+                             str(priority), str(WINDOW_S)], stdout=subprocess.PIPE, text=True)
+
+
+def floor_result(proc: subprocess.Popen) -> dict:
+    """Fraction of ticks and periods of a sleep loop started by start_floor."""
+    out, _ = proc.communicate(timeout=WINDOW_S + 30.0)
+    return json.loads(out)
 
 
 def _diagnostics(probe: Probe) -> list[dict]:
@@ -51,6 +55,7 @@ def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
         diag = _diagnostics(probe)
         probe.spin_until(lambda: len(received) > 10 and len(diag) > 1, 30.0, 'the stage')
         first = len(diag)
+        floor = start_floor(rate_hz, priority)  # the same window, the same machine stalls
         t_start = time.monotonic_ns()
         cpu0 = cpu_seconds(proc.pid)
         probe.spin_for(WINDOW_S)
@@ -76,16 +81,16 @@ def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
             'late': int(window[-1]['late_ticks'] - window[0]['late_ticks']),
             'span_s': window[-1]['stamp'] - window[0]['stamp'],
             'behind_first': behind[0], 'behind_last': behind[-1], 'behind_max': behind.max(),
-            'cpu': cpu}
+            'cpu': cpu, 'floor': floor_result(floor)}
 
 
 def timing_table() -> None:
     cases = [(rate, ex, PRIORITY) for rate in (1000.0, 2000.0, 5000.0)
              for ex in ('events', 'single')] + [(1000.0, 'events', 0)]
-    floors = {(rate, prio): floor(rate, prio) for rate, _, prio in cases}
     rows = []
     for rate, ex, prio in cases:
-        r, f = stage_timing(rate, ex, prio), floors[rate, prio]
+        r = stage_timing(rate, ex, prio)
+        f = r['floor']
         rows.append([f'{rate:g}', ex, _scheduling(prio), r['published'],
                      f'{r["fraction"]:.4f}', f'{f["fraction"]:.4f}',
                      f'{r["p50"]:.3f}', f'{r["p99"]:.3f}', f'{f["p99"]:.3f}',
@@ -103,8 +108,8 @@ def timing_table() -> None:
                 'publisher\'s DDS source timestamps of consecutive messages; arrival p99: '
                 'the same periods as seen by the probe\'s callbacks (adds the probe\'s own '
                 'jitter). Floor: a bare Python loop sleeping to each deadline at the same rate '
-                'and scheduling, in a process of its own, run by this benchmark just before: '
-                'what this machine allows a periodic Python task. Clock - model time: at each '
+                'and scheduling, in a process of its own, during the same window: what this '
+                'machine allowed a periodic Python task meanwhile. Clock - model time: at each '
                 'diagnostics message (1 Hz) over the clock span, the clock minus the model time '
                 'it reports; at most one period plus the lateness of the tick due then when '
                 'physical time keeps up, growing when it drifts. Targets at 1 kHz: >= 0.999 of '
