@@ -6,6 +6,7 @@ built in-process leaves the scheduling of its host process alone.
 from __future__ import annotations
 
 import os
+import threading
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 
@@ -19,16 +20,18 @@ PARAMETER = ('realtime_priority', 50, ParameterDescriptor(
 def use_fifo(priority: int) -> None:
     """Run every thread of this process under SCHED_FIFO at priority; threads it starts
     later inherit it. Raises PermissionError without CAP_SYS_NICE or a high enough
-    RLIMIT_RTPRIO (then nothing has changed: the main thread is tried first).
+    RLIMIT_RTPRIO (then nothing has changed: the calling thread is tried first).
     """
     param = os.sched_param(priority)
-    pid = os.getpid()
-    tids = sorted((int(t) for t in os.listdir('/proc/self/task')), key=lambda t: t != pid)
-    for tid in tids:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
-        except ProcessLookupError:  # the thread ended meanwhile
-            continue
+    os.sched_setscheduler(0, os.SCHED_FIFO, param)
+    done = {threading.get_native_id()}
+    while todo := {int(t) for t in os.listdir('/proc/self/task')} - done:
+        for tid in todo:  # again until none is left: a thread may start one meanwhile
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            except ProcessLookupError:  # the thread ended meanwhile
+                pass
+        done |= todo
 
 
 def scheduling() -> str:
