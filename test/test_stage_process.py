@@ -45,7 +45,7 @@ def test_process_settles_to_the_static_gain_and_stops_cleanly(sig):
 
             def settled() -> bool:
                 pub.publish(Float64(data=50.0))
-                return (last.get('applied_voltage') == 50.0 and abs(
+                return (last.get('applied_voltage') == 50.0 and 'hysteresis' in last and abs(
                     last['displacement'] - (d * 50.0 - last['hysteresis'])) < 1e-4 * d * 50.0)
 
             g.wait_for(settled, timeout_s=20.0, what='a settled displacement')

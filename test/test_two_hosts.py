@@ -72,11 +72,18 @@ def topics_in(bag: Path) -> set[str]:
     return {t['topic_metadata']['name'] for t in meta['topics_with_message_count']}
 
 
-START = ('import rclpy, sys\nfrom std_srvs.srv import Trigger\nrclpy.init()\n'
-         'n = rclpy.create_node("starter")\nc = n.create_client(Trigger, "start")\n'
-         'assert c.wait_for_service(timeout_sec=30)\nf = c.call_async(Trigger.Request())\n'
-         'rclpy.spin_until_future_complete(n, f, timeout_sec=10)\n'
-         'sys.exit(0 if f.result() and f.result().success else 1)\n')
+# asked again while neither the response nor voltage came (Fast-DDS can drop a first response)
+START = ('import rclpy, sys\nfrom std_msgs.msg import Float64\nfrom std_srvs.srv import Trigger\n'
+         'rclpy.init()\nn = rclpy.create_node("starter")\nc = n.create_client(Trigger, "start")\n'
+         'seen = []\nn.create_subscription(Float64, "voltage", seen.append, 10)\n'
+         'assert c.wait_for_service(timeout_sec=30)\n'
+         'for _ in range(5):\n'
+         '    f = c.call_async(Trigger.Request())\n'
+         '    for _ in range(200):\n'
+         '        rclpy.spin_once(n, timeout_sec=0.01)\n'
+         '        if f.done() or seen:\n'
+         '            sys.exit(0 if seen or f.result().success else 1)\n'
+         'sys.exit(1)\n')
 
 
 def test_stage_and_waveform_on_two_hosts_match_the_offline_model(hosts, tmp_path):

@@ -158,7 +158,8 @@ def test_exit_when_done_ends_the_process_after_the_final_value():
             start = node.create_client(Trigger, 'start')
             g.wait_for(lambda: start.service_is_ready() and node.count_publishers('voltage'),
                        timeout_s=30.0, what='the waveform process')
-            assert g.wait_future(start.call_async(Trigger.Request())).success
+            response = g.call(start, Trigger.Request(), took_effect=lambda: bool(values))
+            assert response is None or response.success
             g.wait_for(lambda: proc.poll() is not None, timeout_s=30.0, what='process exit')
             g.wait_for(lambda: values and values[-1] == 0.0, what='final value')
         finally:

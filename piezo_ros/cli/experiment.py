@@ -13,12 +13,13 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
 from piezo_ros.core.experiment import TAIL_S
 from piezo_ros.nodes.waveform import DONE_QOS
 
+RETRY_S = 2.0  # a service request unanswered this long is sent again
 TOPICS = ('voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done')
 
 
@@ -72,6 +73,8 @@ class ExperimentRun:
         stop = node.create_client(Trigger, 'stop')
         done: list[bool] = []
         node.create_subscription(Bool, 'waveform_done', lambda m: done.append(m.data), DONE_QOS)
+        playing: list[bool] = []
+        node.create_subscription(Float64, 'voltage', lambda _m: playing.append(True), 10)
 
         def recorder_ready() -> bool:
             infos = (node.get_subscriptions_info_by_topic(node.resolve_topic_name(t))
@@ -80,33 +83,53 @@ class ExperimentRun:
 
         self._wait(lambda: start.service_is_ready() and stop.service_is_ready()
                    and recorder_ready(), 'the nodes to start and the recorder to subscribe')
-        self._call(start, 'start the waveform')
+        self._call(start, 'start the waveform', took_effect=lambda: bool(playing))
         self._wait(lambda: done and done[-1], 'the waveform to finish', self.timeout_s)
         tail_end = time.monotonic() + TAIL_S  # record the stage settling after the last cycle
         self._wait(lambda: time.monotonic() >= tail_end, 'the tail')
-        self._call(stop, 'close the bag')
+        self._call(stop, 'close the bag', took_effect=lambda: self.procs['recorder'].poll() == 0,
+                   may_end=('waveform', 'recorder'))
         for name in ('recorder', 'waveform'):
             if self.procs[name].wait(timeout=20) != 0:
                 raise ExperimentError(f'{name} exited with {self.procs[name].returncode}; '
                                       f'see {self.log_dir}')
         return self.out
 
-    def _wait(self, condition: Callable[[], bool], what: str, timeout_s: float = 30.0) -> None:
+    def _wait(self, condition: Callable[[], bool], what: str, timeout_s: float = 30.0,
+              may_end: tuple[str, ...] = ('waveform',)) -> None:
         deadline = time.monotonic() + timeout_s
         while not condition():
             for name, proc in self.procs.items():
-                if proc.poll() is not None and not (name == 'waveform' and proc.returncode == 0):
+                if proc.poll() is not None and not (name in may_end and proc.returncode == 0):
                     raise ExperimentError(f'{name} exited ({proc.returncode}) while waiting '
                                           f'for {what}; see {self.log_dir}')
             if time.monotonic() > deadline:
                 raise ExperimentError(f'timed out after {timeout_s:g} s waiting for {what}')
             self._executor.spin_once(timeout_sec=0.01)
 
-    def _call(self, client, what: str) -> None:
-        future = client.call_async(Trigger.Request())
-        self._wait(future.done, what)
-        if not future.result().success:
-            raise ExperimentError(f'could not {what}: {future.result().message}')
+    def _call(self, client, what: str, took_effect: Callable[[], bool],
+              may_end: tuple[str, ...] = ('waveform',)) -> None:
+        """Call a Trigger service of a node process.
+
+        Fast-DDS drops a response when it has not matched the client's reply reader within
+        100 ms (ros2/rmw_fastrtps#390), which a busy machine can take: while neither the
+        response nor the effect of the request has come, it is sent again every RETRY_S.
+        """
+        deadline = time.monotonic() + 30.0
+        while True:
+            future = client.call_async(Trigger.Request())
+            resend = min(time.monotonic() + RETRY_S, deadline)
+            self._wait(lambda: future.done() or took_effect() or time.monotonic() > resend,
+                       what, may_end=may_end)
+            if future.done():
+                if not future.result().success:
+                    raise ExperimentError(f'could not {what}: {future.result().message}')
+                return
+            client.remove_pending_request(future)
+            if took_effect():
+                return
+            if time.monotonic() >= deadline:
+                raise ExperimentError(f'timed out after 30 s waiting for the node to {what}')
 
     def _stop_all(self) -> None:
         for proc in self.procs.values():
