@@ -103,11 +103,17 @@ def test_wall_time_samples_within_one_period():
     t = np.array([r[0] for r in received])
     v = np.array([r[1] for r in received])
     w = Waveform(amplitude=100.0)
-    # the generator started before the first sample arrived; find that start from the data
-    starts = t[0] - np.linspace(0.0, 0.05, 5001)
-    errors = [np.max(np.abs(w.sample(t - s) - v)) for s in starts]
+    # the generator started before the first sample arrived (up to a period, 1 s, of the
+    # waveform earlier: the listener may match late); find that start from the data, coarse
+    # then fine
+
+    def worst(start: float) -> float:
+        return float(np.max(np.abs(w.sample(t - start) - v)))
+
+    coarse = min(t[0] - np.linspace(0.0, 1.0, 1001), key=worst)
+    best = min(worst(s) for s in coarse + np.linspace(-1e-3, 1e-3, 2001))
     slope = 2 * 100.0 * 1.0  # V/s
-    assert min(errors) <= slope * (1 / 200.0) + 1e-9
+    assert best <= slope * (1 / 200.0) + 1e-9
 
 
 def test_bad_parameters_rejected_at_run_time():
