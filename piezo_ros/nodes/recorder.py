@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib
 import json
 import socket
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -241,6 +242,9 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_recorder`."""
+    # while the writing thread compresses and indexes a chunk, the executor thread waits for
+    # the GIL up to the switch interval before it can stamp a message: 0.5 ms, not 5 ms
+    sys.setswitchinterval(5e-4)
     run('piezo_recorder', RecorderNode, args)
 
 
