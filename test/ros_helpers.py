@@ -28,10 +28,10 @@ def ros_context(args: list[str] | None = None) -> Iterator[Context]:
 class Graph:
     """Nodes spun together in one executor, with waits on conditions instead of sleeps."""
 
-    def __init__(self, context: Context) -> None:
+    def __init__(self, context: Context, executor: str | None = None) -> None:
         self.context = context
         # the nodes' own default; PIEZO_TEST_EXECUTOR=single runs the suite on the other one
-        if os.environ.get('PIEZO_TEST_EXECUTOR', 'events') == 'events':
+        if (executor or os.environ.get('PIEZO_TEST_EXECUTOR', 'events')) == 'events':
             self.executor = EventsExecutor(context=context)
         else:
             self.executor = SingleThreadedExecutor(context=context)
@@ -85,10 +85,11 @@ class Graph:
 
 
 @contextmanager
-def graph(args: list[str] | None = None) -> Iterator[Graph]:
-    """A context and an executor for one test."""
+def graph(args: list[str] | None = None, executor: str | None = None) -> Iterator[Graph]:
+    """A context and an executor for one test; executor='single' where a callback takes the
+    message info (rclpy 7.1's EventsExecutor fails on those)."""
     with ros_context(args) as context:
-        g = Graph(context)
+        g = Graph(context, executor)
         try:
             yield g
         finally:

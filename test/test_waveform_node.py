@@ -91,14 +91,15 @@ def test_stop_and_start_services():
 
 
 def test_wall_time_samples_within_one_period():
-    with graph() as g:
+    with graph(executor='single') as g:
         g.add(WaveformNode(context=g.context, parameter_overrides=[
             Parameter('amplitude', value=100.0), Parameter('rate_hz', value=200.0)]))
         node = g.add(Node('timed_listener', context=g.context))
         received: list[tuple[float, float]] = []
-        clock = node.get_clock()
-        node.create_subscription(Float64, 'voltage', lambda m: received.append(
-            (clock.now().nanoseconds * 1e-9, m.data)), 100)
+        # each sample at the instant it was published (the DDS source timestamp, on the
+        # system clock that wall-time ROS time is), not when this executor got round to it
+        node.create_subscription(Float64, 'voltage', lambda m, info: received.append(
+            (info['source_timestamp'] * 1e-9, m.data)), 100)
         g.wait_for(lambda: len(received) >= 300, what='300 samples')
     t = np.array([r[0] for r in received])
     v = np.array([r[1] for r in received])
@@ -153,17 +154,17 @@ def test_exit_when_done_ends_the_process_after_the_final_value():
     with graph() as g:
         node = g.add(Node('exit_listener', context=g.context))
         values: list[float] = []
-        node.create_subscription(Float64, 'voltage', lambda m: values.append(m.data), 1000)
+        sub = node.create_subscription(Float64, 'voltage', lambda m: values.append(m.data), 1000)
         proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.nodes.waveform', '--ros-args',
                                  '--params-file', str(REPO / 'config' / 'triangle_80V_1Hz.yaml'),
-                                 '-p', 'cycles:=1', '-p', 'frequency_hz:=4.0',
+                                 '-p', 'cycles:=4', '-p', 'frequency_hz:=4.0',
                                  '-p', 'exit_when_done:=true', '-p', 'autostart:=false'],
                                 cwd=REPO, text=True,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         try:
             start = node.create_client(Trigger, 'start')
-            g.wait_for(lambda: start.service_is_ready() and node.count_publishers('voltage'),
-                       timeout_s=30.0, what='the waveform process')
+            g.wait_for(lambda: start.service_is_ready() and sub.get_publisher_count() > 0,
+                       timeout_s=30.0, what='the waveform process, matched')
             response = g.call(start, Trigger.Request(), took_effect=lambda: bool(values))
             assert response is None or response.success
             g.wait_for(lambda: proc.poll() is not None, timeout_s=30.0, what='process exit')
@@ -173,7 +174,9 @@ def test_exit_when_done_ends_the_process_after_the_final_value():
                 proc.kill()
         out = proc.stdout.read()
         assert proc.returncode == 0, out
-        assert 'done after 1 cycle(s)' in out
+        assert 'done after 4 cycle(s)' in out
         assert ('running under SCHED_FIFO priority 50' if fifo_allowed()
                 else 'could not run under SCHED_FIFO priority 50') in out
-        assert max(values) > 79.0 and len(values) > 200  # the whole 0.25 s cycle arrived
+        # the publisher side of a new match can lag the subscriber's by a fraction of a second,
+        # so only the later of the four 0.25 s cycles are sure to arrive whole
+        assert max(values) > 79.0 and len(values) > 250

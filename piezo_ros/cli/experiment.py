@@ -74,7 +74,7 @@ class ExperimentRun:
         done: list[bool] = []
         node.create_subscription(Bool, 'waveform_done', lambda m: done.append(m.data), DONE_QOS)
         playing: list[bool] = []
-        node.create_subscription(Float64, 'voltage', lambda _m: playing.append(True), 10)
+        voltage = node.create_subscription(Float64, 'voltage', lambda _m: playing.append(True), 10)
 
         def recorder_ready() -> bool:
             infos = (node.get_subscriptions_info_by_topic(node.resolve_topic_name(t))
@@ -82,7 +82,8 @@ class ExperimentRun:
             return all(any(i.node_name == 'piezo_recorder' for i in info) for info in infos)
 
         self._wait(lambda: start.service_is_ready() and stop.service_is_ready()
-                   and recorder_ready(), 'the nodes to start and the recorder to subscribe')
+                   and recorder_ready() and voltage.get_publisher_count() > 0,
+                   'the nodes to start and the recorder to subscribe')
         self._call(start, 'start the waveform', took_effect=lambda: bool(playing))
         self._wait(lambda: done and done[-1], 'the waveform to finish', self.timeout_s)
         tail_end = time.monotonic() + TAIL_S  # record the stage settling after the last cycle
