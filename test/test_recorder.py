@@ -60,6 +60,9 @@ def test_records_stage_and_waveform_with_provenance(tmp_path):
                    what='recorder subscriptions')
         g.wait_for(lambda: rec.provenance == {'piezo_stage', 'piezo_waveform'},
                    what='provenance records')
+        voltage = next(p for p in wave.publishers if p.topic_name == '/voltage')
+        g.wait_for(lambda: voltage.get_subscription_count() >= 2,  # the stage and the recorder
+                   what='the waveform matched by its subscribers')
         probe = g.add(Node('rec_probe', context=g.context))
         client = AsyncParameterClient(probe, 'piezo_stage')
         assert client.wait_for_services(timeout_sec=5.0)
