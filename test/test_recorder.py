@@ -60,10 +60,12 @@ def test_records_stage_and_waveform_with_provenance(tmp_path):
                    what='recorder subscriptions')
         g.wait_for(lambda: rec.provenance == {'piezo_stage', 'piezo_waveform'},
                    what='provenance records')
-        voltage = next(p for p in wave.publishers if p.topic_name == '/voltage')
-        g.wait_for(lambda: voltage.get_subscription_count() >= 2,  # the stage and the recorder
-                   what='the waveform matched by its subscribers')
         probe = g.add(Node('rec_probe', context=g.context))
+        heard: list[float] = []  # an independent subscriber, for what the waveform sent
+        probe.create_subscription(Float64, 'voltage', lambda m: heard.append(m.data), 1000)
+        voltage = next(p for p in wave.publishers if p.topic_name == '/voltage')
+        g.wait_for(lambda: voltage.get_subscription_count() >= 3,  # stage, recorder, probe
+                   what='the waveform matched by its subscribers')
         client = AsyncParameterClient(probe, 'piezo_stage')
         assert client.wait_for_services(timeout_sec=5.0)
         g.wait_future(client.set_parameters([Parameter('alpha', value=0.39)]))
@@ -71,12 +73,16 @@ def test_records_stage_and_waveform_with_provenance(tmp_path):
         assert start.wait_for_service(timeout_sec=5.0)
         g.wait_future(start.call_async(Trigger.Request()))
         g.wait_for(lambda: wave.done, what='one waveform cycle')
-        g.wait_for(lambda: rec.received.get('/waveform_done', 0) >= 1, what='done signal')
+        g.wait_for(lambda: rec.received.get('/waveform_done', 0) >= 1
+                   and bool(heard) and heard[-1] == 0.0 and rec.received['/voltage'] >= len(heard),
+                   what='done signal and the final value')
         rec.close()
         received = rec.received
         del stage
     assert counts_in_metadata(bag) == received
-    assert received['/voltage'] >= 100  # 0.5 s at 200 Hz, then the final value
+    # 0.5 s at 200 Hz, then the final value: all that was sent, however many ticks the host
+    # let the waveform have
+    assert received['/voltage'] == len(heard) > 50
     via_rosbags = rosbags_messages(bag)
     assert {t: len(v) for t, v in via_rosbags.items() if t != '/parameter_events'} == {
         t: n for t, n in received.items() if t != '/parameter_events'}

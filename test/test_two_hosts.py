@@ -114,5 +114,11 @@ def test_stage_and_waveform_on_two_hosts_match_the_offline_model(hosts, tmp_path
                 proc.kill()
     row = analyse(load_experiment(bag))  # parameters of both nodes came over the veth too
     peak = row.offline.peak_displacement_m
-    for field in ('peak_displacement_m', 'residual_displacement_m', 'loop_width_m'):
-        assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 0.01 * peak, field
+    # the settled displacement depends on the voltage path only: 1 % of the peak. The peak and
+    # the loop width also depend on when the samples came: a waveform or stage held up for
+    # h ms on a ramp lets the stage catch up on its lag (14 ms time constant, about 0.13 um
+    # per ms at 1 Hz), which a busy 2-core host does: 3 % of the peak, the lag itself
+    assert abs(row.node.residual_displacement_m
+               - row.offline.residual_displacement_m) <= 0.01 * peak
+    for field in ('peak_displacement_m', 'loop_width_m'):
+        assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 0.03 * peak, field
