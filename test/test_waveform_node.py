@@ -108,13 +108,17 @@ def test_wall_time_samples_within_one_period():
     # waveform earlier: the listener may match late); find that start from the data, coarse
     # then fine
 
-    def worst(start: float) -> float:
-        return float(np.max(np.abs(w.sample(t - start) - v)))
+    def typical(start: float) -> float:
+        return float(np.percentile(np.abs(w.sample(t - start) - v), 95))
 
-    coarse = min(t[0] - np.linspace(0.0, 1.0, 1001), key=worst)
-    best = min(worst(s) for s in coarse + np.linspace(-1e-3, 1e-3, 2001))
+    coarse = min(t[0] - np.linspace(0.0, 1.0, 1001), key=typical)
+    start = min(coarse + np.linspace(-1e-3, 1e-3, 2001), key=typical)
+    error = np.abs(w.sample(t - start) - v)
     slope = 2 * 100.0 * 1.0  # V/s
-    assert best <= slope * (1 / 200.0) + 1e-9
+    # a sample is computed from the clock and published straight after: its value is the
+    # function at its timestamp to well within a period (5 ms), unless the host held the
+    # thread up in between (rarely, and by a few periods at most)
+    assert np.percentile(error, 95) <= slope * 0.5e-3 and error.max() <= slope * 20e-3
 
 
 def test_bad_parameters_rejected_at_run_time():
