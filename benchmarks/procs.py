@@ -14,6 +14,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
+from piezo_ros.nodes.services import call_again_until
+
 
 def start(module: str, *params: str) -> subprocess.Popen:
     """A node module as a process, its output discarded."""
@@ -66,17 +68,13 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.01)
 
     def call(self, client, request, timeout_s: float, what: str):
-        """A service call, sent again each second until answered: Fast-DDS can drop the
-        first response while the client's reader is still being matched."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            future = client.call_async(request)
-            try:
-                self.spin_until(future.done, 1.0, what)
-                return future.result()
-            except TimeoutError:
-                client.remove_pending_request(future)
-        raise TimeoutError(f'timed out waiting for {what}')
+        """A service call, asked again while unanswered (see piezo_ros.nodes.services)."""
+        try:
+            return call_again_until(client, request,
+                                    lambda: self.executor.spin_once(timeout_sec=0.01),
+                                    timeout_s=timeout_s)
+        except TimeoutError:
+            raise TimeoutError(f'timed out waiting for {what}') from None
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds

@@ -13,6 +13,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
+from piezo_ros.nodes.services import call_again_until
+
 
 @contextmanager
 def ros_context(args: list[str] | None = None) -> Iterator[Context]:
@@ -56,26 +58,11 @@ class Graph:
         return future.result()
 
     def call(self, client, request, took_effect: Callable[[], bool] = lambda: False,
-             timeout_s: float = 20.0, what: str = 'a service response'):
-        """Call a service of another process; the response, or None if only its effect came.
-
-        Fast-DDS drops a response when it has not matched the client's reply reader within
-        100 ms (ros2/rmw_fastrtps#390): while neither the response nor took_effect() has
-        come, the request is sent again every 2 s.
-        """
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            future = client.call_async(request)
-            resend = time.monotonic() + 2.0
-            while time.monotonic() < min(resend, deadline):
-                if future.done():
-                    return future.result()
-                if took_effect():
-                    client.remove_pending_request(future)
-                    return None
-                self.executor.spin_once(timeout_sec=0.01)
-            client.remove_pending_request(future)
-        raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+             timeout_s: float = 20.0):
+        """Call a service of another process, asked again while unanswered (see
+        piezo_ros.nodes.services); the response, or None if only its effect came."""
+        return call_again_until(client, request, lambda: self.executor.spin_once(
+            timeout_sec=0.01), took_effect, timeout_s)
 
     def close(self) -> None:
         for node in self.nodes:

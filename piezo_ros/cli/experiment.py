@@ -17,9 +17,9 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
 from piezo_ros.core.experiment import TAIL_S
+from piezo_ros.nodes.services import call_again_until
 from piezo_ros.nodes.waveform import DONE_QOS
 
-RETRY_S = 2.0  # a service request unanswered this long is sent again
 TOPICS = ('voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done')
 
 
@@ -96,41 +96,31 @@ class ExperimentRun:
                                       f'see {self.log_dir}')
         return self.out
 
-    def _wait(self, condition: Callable[[], bool], what: str, timeout_s: float = 30.0,
-              may_end: tuple[str, ...] = ('waveform',)) -> None:
+    def _wait(self, condition: Callable[[], bool], what: str, timeout_s: float = 30.0) -> None:
         deadline = time.monotonic() + timeout_s
         while not condition():
-            for name, proc in self.procs.items():
-                if proc.poll() is not None and not (name in may_end and proc.returncode == 0):
-                    raise ExperimentError(f'{name} exited ({proc.returncode}) while waiting '
-                                          f'for {what}; see {self.log_dir}')
             if time.monotonic() > deadline:
                 raise ExperimentError(f'timed out after {timeout_s:g} s waiting for {what}')
-            self._executor.spin_once(timeout_sec=0.01)
+            self._spin(what)
+
+    def _spin(self, what: str, may_end: tuple[str, ...] = ('waveform',)) -> None:
+        """Spin once; raise if a node process other than those in may_end (with 0) ended."""
+        for name, proc in self.procs.items():
+            if proc.poll() is not None and not (name in may_end and proc.returncode == 0):
+                raise ExperimentError(f'{name} exited ({proc.returncode}) while waiting '
+                                      f'for {what}; see {self.log_dir}')
+        self._executor.spin_once(timeout_sec=0.01)
 
     def _call(self, client, what: str, took_effect: Callable[[], bool],
               may_end: tuple[str, ...] = ('waveform',)) -> None:
-        """Call a Trigger service of a node process.
-
-        Fast-DDS drops a response when it has not matched the client's reply reader within
-        100 ms (ros2/rmw_fastrtps#390), which a busy machine can take: while neither the
-        response nor the effect of the request has come, it is sent again every RETRY_S.
-        """
-        deadline = time.monotonic() + 30.0
-        while True:
-            future = client.call_async(Trigger.Request())
-            resend = min(time.monotonic() + RETRY_S, deadline)
-            self._wait(lambda: future.done() or took_effect() or time.monotonic() > resend,
-                       what, may_end=may_end)
-            if future.done():
-                if not future.result().success:
-                    raise ExperimentError(f'could not {what}: {future.result().message}')
-                return
-            client.remove_pending_request(future)
-            if took_effect():
-                return
-            if time.monotonic() >= deadline:
-                raise ExperimentError(f'timed out after 30 s waiting for the node to {what}')
+        """Call a Trigger service of a node process (asked again while unanswered)."""
+        try:
+            response = call_again_until(client, Trigger.Request(),
+                                        lambda: self._spin(what, may_end), took_effect)
+        except TimeoutError:
+            raise ExperimentError(f'timed out after 30 s waiting for the node to {what}') from None
+        if response is not None and not response.success:
+            raise ExperimentError(f'could not {what}: {response.message}')
 
     def _stop_all(self) -> None:
         for proc in self.procs.values():
