@@ -13,7 +13,7 @@ from reference import reference_held  # noqa: E402
 
 from benchmarks.common import write_table  # noqa: E402
 from piezo_ros.core import PiezoStage, StageParams, simulate  # noqa: E402
-from piezo_ros.core.waveforms import Waveform  # noqa: E402
+from piezo_ros.core.signals.waveforms import Waveform  # noqa: E402
 
 P = StageParams()
 T_END = 3.0

@@ -7,8 +7,8 @@ from reference import reference_held, reference_hysteresis
 from waves import paper_triangle
 
 from piezo_ros.core import StageParams, simulate
-from piezo_ros.core.analysis import Trace, loop_metrics
-from piezo_ros.core.waveforms import Waveform
+from piezo_ros.core.analysis.metrics import Trace, loop_metrics
+from piezo_ros.core.signals.waveforms import Waveform
 
 
 def test_metrics_of_model_equal_metrics_of_reference():

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from piezo_ros.core.experiment import load_experiment
-from piezo_ros.core.report import analyse
+from piezo_ros.core.analysis.experiment import load_experiment
+from piezo_ros.core.analysis.report import analyse
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -62,8 +62,8 @@ def test_per_step_api_equals_offline_to_round_off():
     xs, zs = [], []
     for value in u:
         stage.apply(value)
-        xs.append(stage.x)
-        zs.append(stage.z)
+        xs.append(stage.x[0])
+        zs.append(stage.z[0])
         stage.advance()
     peak_x, peak_z = np.max(np.abs(xs)), np.max(np.abs(zs))
     np.testing.assert_allclose(offline.displacement, xs, rtol=0, atol=1e-12 * peak_x)
@@ -78,7 +78,7 @@ def test_trace_of_a_fast_changing_input_equals_per_step():
     xs = []
     for value in u:
         stage.apply(value)
-        xs.append(stage.x)
+        xs.append(stage.x[0])
         stage.advance()
     np.testing.assert_allclose(offline.displacement, xs, rtol=0,
                                atol=1e-12 * np.max(np.abs(xs)))
@@ -111,9 +111,9 @@ def test_parameter_changes_keep_state():
     for _ in range(50):
         stage.step(60.0)
     before = stage.state
-    stage.configure(params=stage.params.with_values(k=6e5), dt=5e-4)
+    stage.configure(params=stage.params[0].with_values(k=6e5), dt=5e-4)
     assert stage.state == before
-    assert stage.dt == 5e-4 and stage.params.k == 6e5
+    assert stage.dt == 5e-4 and stage.params[0].k == 6e5
 
 
 @pytest.mark.parametrize('bad', [
@@ -137,7 +137,7 @@ def test_simulate_rejects_bad_input():
 def test_closed_form_discretisation_equals_matrix_exponential(b, dt):
     from scipy.linalg import expm
 
-    from piezo_ros.core.discretize import zoh
+    from piezo_ros.core.model.discretize import zoh
     m, k = 2.17, 3e5
     e = expm(np.array([[0.0, 1.0, 0.0], [-k / m, -b / m, 1.0 / m], [0.0, 0.0, 0.0]]) * dt)
     want = [e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]]

@@ -8,7 +8,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from piezo_ros.core import ParameterError, PiezoStage, StageParams, simulate
-from piezo_ros.core.runner import StageRunner
+from piezo_ros.core.model.runner import StageRunner
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
@@ -45,7 +45,7 @@ def test_invalid_parameters_are_rejected_whole(changes):
     stage = PiezoStage()
     before = (stage.params, stage.state)
     try:
-        params = stage.params.with_values(**changes)
+        params = stage.params[0].with_values(**changes)
     except ParameterError:
         assert (stage.params, stage.state) == before  # nothing half-applied
         return

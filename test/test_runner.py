@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from piezo_ros.core import PiezoStage, simulate
-from piezo_ros.core.runner import StageRunner
+from piezo_ros.core.model.runner import StageRunner
 from reference import reference_held
 
 P = 1_000_000  # 1 ms in ns
@@ -25,7 +25,7 @@ def test_on_time_ticks_equal_offline():
     for k, value in enumerate(u):
         runner.command(T0 + k * P, value)
         assert runner.advance_to(T0 + (k + 1) * P + 300_000).steps == 1  # jittered tick
-        xs.append(runner.stage.x)
+        xs.append(runner.stage.x[0])
     expected = simulate(np.append(u, 0.0), 1e-3).displacement[1:]
     np.testing.assert_allclose(xs, expected, rtol=0, atol=1e-12 * np.max(np.abs(expected)))
 
@@ -46,7 +46,7 @@ def test_commands_take_effect_at_their_instants_between_steps_and_late_ticks_cat
             if k * P + 200_000 < at * 100_000 <= (k + 1) * P + 200_000:
                 on_time.command(T0 + at * 100_000, value)
         assert on_time.advance_to(tick).steps == 1
-        xs.append(on_time.stage.x)
+        xs.append(on_time.stage.x[0])
     peak = np.max(np.abs(expected))
     np.testing.assert_allclose(xs, expected, rtol=0, atol=1e-9 * peak)  # the reference's own
     np.testing.assert_allclose(xs, fine_grid, rtol=0, atol=1e-13 * peak)  # partial steps exact

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from piezo_ros.core.experiment import load_experiment
-from piezo_ros.core.report import analyse
+from piezo_ros.core.analysis.experiment import load_experiment
+from piezo_ros.core.analysis.report import analyse
 
 pytestmark = pytest.mark.faults
 REPO = Path(__file__).resolve().parents[1]

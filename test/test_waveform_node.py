@@ -14,7 +14,7 @@ from ros_helpers import fifo_allowed, graph
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.waveforms import Waveform
+from piezo_ros.core.signals.waveforms import Waveform
 from piezo_ros.nodes.waveform import DONE_QOS, WaveformNode
 
 REPO = Path(__file__).resolve().parents[1]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from piezo_ros.core import ParameterError
-from piezo_ros.core.waveforms import Waveform
+from piezo_ros.core.signals.waveforms import Waveform
 
 
 def test_paper_triangle_peaks_and_zeros():

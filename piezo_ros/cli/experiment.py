@@ -16,7 +16,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.experiment import TAIL_S
+from piezo_ros.core.analysis.experiment import TAIL_S
 from piezo_ros.nodes.services import call_again_until
 from piezo_ros.nodes.waveform import DONE_QOS
 

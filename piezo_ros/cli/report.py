@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 from piezo_ros.core.bag import BagError
-from piezo_ros.core.experiment import load_experiment
-from piezo_ros.core.report import write_report
+from piezo_ros.core.analysis.experiment import load_experiment
+from piezo_ros.core.analysis.report import write_report
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from piezo_ros.core.params import ParameterError
+from piezo_ros.core.model.params import ParameterError
 
 
 def describe(description: str, low: float | None = None,

@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from piezo_ros.core.bag import BagError
-from piezo_ros.core.params import ParameterError
+from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes.realtime import use_fifo
 
 EXECUTORS = ('events', 'single')

@@ -10,11 +10,11 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.commands import CommandFilter, Verdict
-from piezo_ros.core.model import PiezoStage
-from piezo_ros.core.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError, StageParams,
+from piezo_ros.core.model.commands import CommandFilter, Verdict
+from piezo_ros.core.model.stage import PiezoStage
+from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError, StageParams,
                                    validate_rate)
-from piezo_ros.core.runner import StageRunner
+from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare, describe, guard
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling

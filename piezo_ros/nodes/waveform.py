@@ -12,8 +12,8 @@ from rclpy.task import Future
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.params import RATE_HZ_MAX, RATE_HZ_MIN, validate_rate
-from piezo_ros.core.waveforms import SHAPES, Waveform
+from piezo_ros.core.model.params import RATE_HZ_MAX, RATE_HZ_MIN, validate_rate
+from piezo_ros.core.signals.waveforms import SHAPES, Waveform
 from piezo_ros.nodes.params import declare, describe, guard
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME
 from piezo_ros.nodes.spin import run

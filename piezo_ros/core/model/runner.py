@@ -4,7 +4,9 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from piezo_ros.core.model import PiezoStage
+import numpy as np
+
+from piezo_ros.core.model.stage import Joints, PiezoStage, StageState
 
 
 @dataclass(frozen=True)
@@ -15,21 +17,34 @@ class Advance:
     jumped_back: bool = False
 
 
+@dataclass(frozen=True)
+class Applied:
+    """What the model saw at an instant: the voltages of every joint from t_ns on, or (rest)
+    the state set to rest at t_ns. The sequence of these is the exact input timeline."""
+
+    t_ns: int
+    voltage: np.ndarray
+    rest: bool = False
+
+
 class StageRunner:
     """Advances a stage on a grid of period_ns from an origin, in integer nanoseconds.
 
     A command stamped at time t takes effect at t exactly (the model steps to t by
     the exact hold of the voltage before it), so no sampling delay is added, a late
     tick is caught up exactly as if it had been on time, and physical time never
-    drifts. Between commands the model advances in whole grid steps.
+    drifts. Between commands the model advances in whole grid steps. Every applied
+    command, and every return to rest, is kept in `applied` until taken.
     """
 
     def __init__(self, stage: PiezoStage, period_ns: int) -> None:
         self.stage = stage
         self._period_ns = int(period_ns)
+        self.stage.configure(dt=self._period_ns * 1e-9)
         self._t_ns: int | None = None
         self._origin_ns = 0
-        self._pending: deque[tuple[int, float]] = deque()
+        self._pending: deque[tuple[int, np.ndarray, np.ndarray | None]] = deque()
+        self._applied: list[Applied] = []
         self.time_jumps_back = 0
 
     @property
@@ -45,22 +60,43 @@ class StageRunner:
     def start(self, origin_ns: int) -> None:
         """Put the model at origin_ns and apply the commands stamped up to then."""
         self._t_ns = self._origin_ns = int(origin_ns)
+        if self.stage.state == StageState.rest(self.stage.joints):
+            self._applied.append(Applied(self._t_ns, self.stage.u.copy(), rest=True))
         self._apply_due()
 
-    def command(self, t_ns: int, u: float) -> None:
-        """Queue a validated voltage received at t_ns (stamps are kept in order)."""
+    def command(self, t_ns: int, voltage: np.ndarray, joints: np.ndarray | None = None) -> None:
+        """Queue validated voltages received at t_ns, for every joint or for those indexed by
+        joints (the others keep theirs); stamps are kept in order."""
         if self._pending and t_ns < self._pending[-1][0]:
             t_ns = self._pending[-1][0]
-        self._pending.append((int(t_ns), float(u)))
+        self._pending.append((int(t_ns), np.asarray(voltage, float), joints))
 
     @property
     def pending(self) -> int:
         """Number of commands received but not applied yet."""
         return len(self._pending)
 
-    def clear(self) -> None:
-        """Drop the commands not yet applied."""
+    def take_applied(self) -> list[Applied]:
+        """The commands applied (and returns to rest) since the last call, in time order."""
+        applied, self._applied = self._applied, []
+        return applied
+
+    def reset(self) -> None:
+        """Back to rest at the model's time, dropping the commands not yet applied."""
         self._pending.clear()
+        self.stage.reset()
+        if self._t_ns is not None:
+            self._applied.append(Applied(self._t_ns, self.stage.u.copy(), rest=True))
+
+    def reconfigure(self, params: Joints, voltage_min: np.ndarray,
+                    voltage_max: np.ndarray) -> None:
+        """New parameters from the model's time on; a held voltage outside new limits is
+        clamped there, as an applied command."""
+        self.stage.configure(params=params)
+        held = self.stage.u
+        limited = np.minimum(np.maximum(held, voltage_min), voltage_max)
+        if not np.array_equal(limited, held):
+            self._apply(limited, None)
 
     def advance_to(self, now_ns: int) -> Advance:
         """Advance to the last grid point <= now_ns, applying each command due by then at
@@ -75,7 +111,7 @@ class StageRunner:
         if now_ns < self._t_ns:
             self.time_jumps_back += 1
             self._t_ns = self._origin_ns = int(now_ns)
-            self._pending = deque((min(t, self._t_ns), u) for t, u in self._pending)
+            self._pending = deque((min(t, self._t_ns), u, j) for t, u, j in self._pending)
             self._apply_due()
             return Advance(0, jumped_back=True)
         period = self._period_ns
@@ -93,13 +129,22 @@ class StageRunner:
         self._period_ns = int(period_ns)
         self.stage.configure(dt=self._period_ns * 1e-9)
 
+    def _apply(self, voltage: np.ndarray, joints: np.ndarray | None) -> None:
+        if joints is None:
+            u = voltage
+        else:
+            u = self.stage.u.copy()
+            u[joints] = voltage
+        self.stage.apply(u)
+        self._applied.append(Applied(self._t_ns, self.stage.u.copy()))
+
     def _run_to(self, t_ns: int) -> None:
         """Advance the model exactly to t_ns, applying each command due by then at its
         own instant."""
         while self._pending and self._pending[0][0] <= t_ns:
-            at_ns, u = self._pending.popleft()
+            at_ns, u, joints = self._pending.popleft()
             self._move_to(at_ns)
-            self.stage.apply(u)
+            self._apply(u, joints)
         self._move_to(t_ns)
 
     def _move_to(self, t_ns: int) -> None:
@@ -123,4 +168,5 @@ class StageRunner:
 
     def _apply_due(self) -> None:
         while self._pending and self._pending[0][0] <= self._t_ns:
-            self.stage.apply(self._pending.popleft()[1])
+            _, u, joints = self._pending.popleft()
+            self._apply(u, joints)

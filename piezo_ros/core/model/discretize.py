@@ -5,6 +5,8 @@ from typing import NamedTuple
 
 import math
 
+import numpy as np
+
 
 class Zoh(NamedTuple):
     """x_{n+1} = Phi x_n + Gamma F_n for the state [x, v] and a force held over dt."""
@@ -40,3 +42,28 @@ def zoh(m: float, b: float, k: float, dt: float) -> Zoh:
     else:
         c, sh = e, e * dt
     return Zoh(c - s * sh, sh, -k / m * sh, c + s * sh, (1.0 - c + s * sh) / k, sh / m)
+
+
+class JointZoh:
+    """The ZOH coefficients of many joints, computed once per distinct (m, b, k).
+
+    Joints usually share their mechanics, so a partial step (a command between grid
+    points) costs one closed form, not one per joint.
+    """
+
+    def __init__(self, m: np.ndarray, b: np.ndarray, k: np.ndarray) -> None:
+        mbk = np.stack([np.asarray(m, float), np.asarray(b, float), np.asarray(k, float)], 1)
+        self.groups, self._inverse = np.unique(mbk, axis=0, return_inverse=True)
+        self._inverse = self._inverse.reshape(-1)
+
+    def by_group(self, dt: float):
+        """(joint indices, coefficients for a step of dt) of each distinct (m, b, k)."""
+        for g, (m, b, k) in enumerate(self.groups.tolist()):
+            yield np.flatnonzero(self._inverse == g), zoh(m, b, k, dt)
+
+    def at(self, dt: float) -> Zoh:
+        """The coefficients for a step of dt [s]: floats for one group, else per joint."""
+        if len(self.groups) == 1:
+            return zoh(*self.groups[0].tolist(), dt)
+        table = np.array([zoh(*g.tolist(), dt) for g in self.groups])
+        return Zoh(*table[self._inverse].T)

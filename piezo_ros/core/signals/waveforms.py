@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from piezo_ros.core.params import ParameterError
+from piezo_ros.core.model.params import ParameterError
 
 SHAPES = ('triangle', 'sine', 'square', 'sawtooth', 'chirp', 'steps')
 

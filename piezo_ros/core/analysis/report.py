@@ -5,9 +5,9 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from piezo_ros.core import figures
-from piezo_ros.core.analysis import LoopMetrics, loop_metrics
-from piezo_ros.core.experiment import Experiment
+from piezo_ros.core.analysis import figures
+from piezo_ros.core.analysis.metrics import LoopMetrics, loop_metrics
+from piezo_ros.core.analysis.experiment import Experiment
 
 # (column title, LoopMetrics field, scale to the table's unit, unit)
 QUANTITIES = (

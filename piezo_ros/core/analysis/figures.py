@@ -8,7 +8,7 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
-from piezo_ros.core.analysis import Trace, one_cycle  # noqa: E402
+from piezo_ros.core.analysis.metrics import Trace, one_cycle  # noqa: E402
 
 UM = 1e6
 

@@ -105,3 +105,58 @@ def validate_voltage_range(voltage_min: float, voltage_max: float) -> tuple[floa
         raise ParameterError(
             f'voltage_min must be < voltage_max, got {voltage_min} >= {voltage_max}')
     return float(voltage_min), float(voltage_max)
+
+
+PHYSICAL = ('m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext')
+
+
+def per_joint(name: str, value: Any, joints: int) -> list[float]:
+    """A parameter's value for each joint: a number for all of them, or one per joint.
+
+    Raises:
+        ParameterError: If it is neither, or the list has the wrong length.
+    """
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return [float(value)] * joints
+    if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
+        raise ParameterError(f'{name} must be a number or {joints} numbers (one per joint), '
+                             f'got {value!r}')
+    values = list(value)
+    if len(values) != joints:
+        raise ParameterError(f'{name} has {len(values)} values for {joints} joint(s)')
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        raise ParameterError(f'{name} must hold numbers, got {values!r}')
+    return [float(v) for v in values]
+
+
+def joint_params(values: dict[str, Any], joint_names: list[str]) -> tuple[StageParams, ...]:
+    """StageParams of each joint from values that are numbers or per-joint lists.
+
+    Raises:
+        ParameterError: Naming the joint, if one joint's set is invalid.
+    """
+    names = list(joint_names)
+    columns = {f: per_joint(f, values[f], len(names)) for f in PHYSICAL}
+    joints = []
+    for i, joint in enumerate(names):
+        try:
+            joints.append(StageParams(**{f: columns[f][i] for f in PHYSICAL}))
+        except ParameterError as exc:
+            raise ParameterError(f'joint {joint!r}: {exc}') from None
+    return tuple(joints)
+
+
+def validate_joint_names(names: Any) -> list[str]:
+    """Check joint names: one or more distinct, non-empty strings.
+
+    Raises:
+        ParameterError: If not.
+    """
+    if isinstance(names, str) or not hasattr(names, '__len__') or not names:
+        raise ParameterError(f'joint_names must be a non-empty list of strings, got {names!r}')
+    names = list(names)
+    if not all(isinstance(n, str) and n for n in names):
+        raise ParameterError(f'joint_names must be non-empty strings, got {names!r}')
+    if len(set(names)) != len(names):
+        raise ParameterError(f'joint_names must be distinct, got {names!r}')
+    return names

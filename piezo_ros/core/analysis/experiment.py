@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from piezo_ros.core.analysis import Trace
+from piezo_ros.core.analysis.metrics import Trace
 from piezo_ros.core.bag import BagError, TopicData, bag_files, read_topic
-from piezo_ros.core.model import simulate
-from piezo_ros.core.params import StageParams
-from piezo_ros.core.waveforms import Waveform
+from piezo_ros.core.model.stage import simulate
+from piezo_ros.core.model.params import StageParams
+from piezo_ros.core.signals.waveforms import Waveform
 
 TAIL_S = 0.2  # simulated time after the last cycle, as the experiment records
 

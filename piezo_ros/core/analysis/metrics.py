@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezo_ros.core.waveforms import Waveform
+from piezo_ros.core.signals.waveforms import Waveform
 
 
 @dataclass(frozen=True)

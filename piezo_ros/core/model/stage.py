@@ -1,0 +1,218 @@
+"""The piezo stage of eqs 11-12 for one or many joints: per step for the node, and whole
+traces offline."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from piezo_ros.core.model.discretize import JointZoh, Zoh
+from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
+from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.model.trace import linear_response
+
+Joints = StageParams | Sequence[StageParams]
+
+
+def as_joints(params: Joints | None) -> tuple[StageParams, ...]:
+    """One StageParams per joint (a single one means one joint)."""
+    if params is None:
+        return (StageParams(),)
+    if isinstance(params, StageParams):
+        return (params,)
+    joints = tuple(params)
+    if not joints or not all(isinstance(p, StageParams) for p in joints):
+        raise ParameterError('need at least one StageParams, one per joint')
+    return joints
+
+
+def bouc_wen(joints: Sequence[StageParams]) -> BoucWen:
+    """The Bouc-Wen hysteresis of these joints."""
+    return BoucWen([p.alpha * p.d for p in joints], [p.beta for p in joints],
+                   [p.gamma for p in joints])
+
+
+@dataclass(frozen=True, eq=False)
+class StageState:
+    """Per joint: displacement x [m], velocity v [m/s], hysteresis z [m], held voltage u [V]."""
+
+    x: np.ndarray
+    v: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+
+    @classmethod
+    def rest(cls, joints: int = 1) -> StageState:
+        """x = v = z = 0 and 0 V on every joint."""
+        return cls(*(np.zeros(joints) for _ in range(4)))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, StageState) and all(
+            np.array_equal(getattr(self, f), getattr(other, f)) for f in 'xvzu')
+
+
+class PiezoStage:
+    """The joints driven by held voltages, advanced exactly in whole steps of dt.
+
+    The voltages applied by `apply` act from that instant on: z jumps exactly
+    (hysteresis is rate independent) and the force k (d u - z) + f_ext is held
+    while `advance` moves [x, v] by the exact zero-order-hold solution. Every
+    operation works on all joints at once.
+    """
+
+    def __init__(self, params: Joints | None = None, dt: float = 1e-3,
+                 state: StageState | None = None) -> None:
+        self._dt = _check_dt(dt)
+        self.configure(params=as_joints(params))
+        self.set_state(state or StageState.rest(self.joints))
+
+    @property
+    def params(self) -> tuple[StageParams, ...]:
+        """Physical parameters, one per joint."""
+        return self._params
+
+    @property
+    def joints(self) -> int:
+        """Number of joints."""
+        return len(self._params)
+
+    @property
+    def hysteresis(self) -> Hysteresis:
+        """The hysteresis model of the joints."""
+        return self._hysteresis
+
+    @property
+    def dt(self) -> float:
+        """Step length [s]."""
+        return self._dt
+
+    @property
+    def state(self) -> StageState:
+        """Current state (copies)."""
+        return StageState(self.x.copy(), self.v.copy(), self.z.copy(), self.u.copy())
+
+    def set_state(self, state: StageState) -> None:
+        """Replace the state (for example to restore a checkpoint)."""
+        n = self.joints
+        self.x, self.v, self.z, self.u = (
+            np.broadcast_to(np.asarray(getattr(state, f), float), (n,)).copy() for f in 'xvzu')
+
+    def reset(self) -> None:
+        """Return to rest: x = v = z = 0 and u = 0 on every joint."""
+        self.set_state(StageState.rest(self.joints))
+
+    def configure(self, params: Joints | None = None, dt: float | None = None) -> None:
+        """Change parameters (as many joints as before) and/or step length, keeping the state."""
+        if params is not None:
+            joints = as_joints(params)
+            if hasattr(self, '_params') and len(joints) != self.joints:
+                raise ParameterError(f'{len(joints)} joint(s) given for a stage of {self.joints}')
+            self._params = joints
+            a = {f: np.array([getattr(p, f) for p in joints]) for f in ('m', 'b', 'k', 'd', 'f_ext')}
+            self._kd, self._k, self._f = a['k'] * a['d'], a['k'], a['f_ext']
+            self._zohs = JointZoh(a['m'], a['b'], a['k'])
+            self._hysteresis = bouc_wen(joints)
+        self._dt = self._dt if dt is None else _check_dt(dt)
+        self._zoh = self._zohs.at(self._dt)
+
+    def apply(self, u: ArrayLike) -> None:
+        """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
+        u = np.broadcast_to(np.asarray(u, float), self.u.shape)
+        self.z = self._hysteresis.update(self.z, u - self.u)
+        self.u = u.copy()
+
+    def advance(self, steps: int = 1) -> None:
+        """Advance by steps * dt with the voltages held (exact for any count)."""
+        if steps == 1:
+            self._advance(self._zoh)
+        elif steps > 1:
+            self.advance_by(self._dt * steps)
+
+    def advance_by(self, duration_s: float) -> None:
+        """Advance by any duration [s] with the voltages held."""
+        if duration_s > 0.0:
+            self._advance(self._zohs.at(duration_s))
+
+    def _advance(self, c: Zoh) -> None:
+        f = self._kd * self.u - self._k * self._hysteresis.output(self.z) + self._f
+        self.x, self.v = (c.p00 * self.x + c.p01 * self.v + c.g0 * f,
+                          c.p10 * self.x + c.p11 * self.v + c.g1 * f)
+
+    def trace(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, v, z at each sample of u (samples x joints), each sample held for dt, from the
+        current state (which stays as it is)."""
+        z = self._hysteresis.path(u, self.u, self.z)
+        force = self._kd * u - self._k * self._hysteresis.output(z) + self._f
+        x, v = np.empty(u.shape), np.empty(u.shape)
+        for cols, c in self._zohs.by_group(self._dt):
+            x[:, cols], v[:, cols] = linear_response(force[:, cols], c, self.x[cols],
+                                                     self.v[cols])
+        return x, v, z
+
+    def step(self, u: ArrayLike) -> np.ndarray:
+        """Apply u, advance one step, and return the new displacements [m]."""
+        self.apply(u)
+        self.advance()
+        return self.x
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Offline trace: sample k is the state at time[k] with voltage[k] just applied.
+
+    The arrays have the voltage's shape: (samples,) for one joint, (samples, joints).
+    """
+
+    time: np.ndarray
+    voltage: np.ndarray
+    displacement: np.ndarray
+    velocity: np.ndarray
+    hysteresis: np.ndarray
+
+
+def simulate(voltage: ArrayLike, dt: float, params: Joints | None = None,
+             initial: StageState | None = None) -> SimulationResult:
+    """Simulate a sampled voltage trace, each sample held for dt.
+
+    Gives the numbers of stepping a PiezoStage with `apply` then `advance`, to round-off,
+    at numpy speed.
+
+    Args:
+        voltage: Voltage samples [V]: (samples,) drives every joint alike, (samples, joints)
+            one column per joint; voltage[k] is applied at k dt and held.
+        dt: Sample period [s].
+        params: Stage parameters, one per joint (Table 1, one joint, by default).
+        initial: State before the first sample (rest by default).
+
+    Returns:
+        Time, voltage, displacement, velocity and hysteresis arrays, sample k at
+        time k dt (displacement before the step that voltage[k] drives).
+
+    Raises:
+        ParameterError: If dt is not a positive finite number, a voltage is not finite or
+            the shapes do not fit.
+    """
+    u_arr = np.asarray(voltage, dtype=float)
+    if u_arr.ndim not in (1, 2):
+        raise ParameterError(f'voltage must be (samples,) or (samples, joints), got shape '
+                             f'{u_arr.shape}')
+    if not np.all(np.isfinite(u_arr)):
+        raise ParameterError('voltage contains non-finite samples')
+    stage = PiezoStage(params, _check_dt(dt), initial)
+    n = stage.joints
+    u2 = u_arr.reshape(u_arr.shape[0], -1)
+    if u2.shape[1] not in (1, n):
+        raise ParameterError(f'voltage has {u2.shape[1]} columns for {n} joints')
+    u2 = np.broadcast_to(u2, (u2.shape[0], n))
+    x, v, z = stage.trace(u2)
+    shape = u_arr.shape if n == 1 and u_arr.ndim == 1 else u2.shape
+    return SimulationResult(np.arange(u2.shape[0]) * dt, np.array(u2).reshape(shape),
+                            x.reshape(shape), v.reshape(shape), z.reshape(shape))
+
+
+def _check_dt(dt: float) -> float:
+    if not (np.isfinite(dt) and dt > 0.0):
+        raise ParameterError(f'dt must be a positive finite number of seconds, got {dt}')
+    return float(dt)

@@ -1,0 +1,24 @@
+"""The node, topic and service names every tool uses (relative, so namespaces and remaps work)."""
+from __future__ import annotations
+
+STAGE_NODE = 'piezo_stage'
+WAVEFORM_NODE = 'piezo_waveform'
+RECORDER_NODE = 'piezo_recorder'
+CONTROLLER_NODE = 'piezo_controller'
+
+# stage inputs
+VOLTAGE = 'voltage'                     # std_msgs/Float64 [V], every joint
+VOLTAGE_COMMANDS = 'voltage_commands'   # std_msgs/Float64MultiArray [V], one per joint
+JOINT_COMMANDS = 'joint_commands'       # sensor_msgs/JointState by name, effort [V]
+# stage outputs
+JOINT_STATES = 'joint_states'           # sensor_msgs/JointState each tick
+APPLIED_COMMANDS = 'applied_commands'   # sensor_msgs/JointState on each applied command
+DISPLACEMENT = 'displacement'           # std_msgs/Float64 [m], first joint
+HYSTERESIS = 'hysteresis'               # std_msgs/Float64 [m], first joint
+APPLIED_VOLTAGE = 'applied_voltage'     # std_msgs/Float64 [V], first joint
+DIAGNOSTICS = 'diagnostics'
+RESET = 'reset'
+# waveform
+WAVEFORM_DONE = 'waveform_done'
+START = 'start'
+STOP = 'stop'
