@@ -86,3 +86,30 @@ def graph(args: list[str] | None = None, executor: str | None = None) -> Iterato
 def fifo_allowed() -> bool:
     """Whether processes started here may use SCHED_FIFO (CAP_SYS_NICE or an rtprio limit)."""
     return subprocess.run(['chrt', '-f', '1', 'true'], capture_output=True).returncode == 0
+
+
+class StateLog:
+    """joint_states (or applied_commands) as they arrive: stamps [ns] and one row per message."""
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []
+        self.position: list[list[float]] = []
+        self.velocity: list[list[float]] = []
+        self.effort: list[list[float]] = []
+        self.names: list[list[str]] = []
+
+    def __call__(self, msg) -> None:
+        self.stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        self.names.append(list(msg.name))
+        self.position.append(list(msg.position))
+        self.velocity.append(list(msg.velocity))
+        self.effort.append(list(msg.effort))
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def x(self, joint: int = 0) -> list[float]:
+        return [row[joint] for row in self.position]
+
+    def u(self, joint: int = 0) -> list[float]:
+        return [row[joint] for row in self.effort]

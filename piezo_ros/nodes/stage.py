@@ -1,72 +1,130 @@
-"""The stage node: voltage in, displacement out, at a fixed timer rate."""
+"""The stage node: voltages in, one stamped joint_states message out per tick."""
 from __future__ import annotations
 
+from array import array
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.model.commands import CommandFilter, Verdict
+from piezo_ros.core import names
+from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
+from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
+                                         StageParams, joint_params, per_joint, validate_rate,
+                                         validate_joint_names)
+from piezo_ros.core.model.runner import Applied, StageRunner
 from piezo_ros.core.model.stage import PiezoStage
-from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError, StageParams,
-                                   validate_rate)
-from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare, describe, guard
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
 from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
-PHYSICAL = ('m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext')
+PER_JOINT = ' (a number for every joint, or an array with one per joint)'
+
+
+def _dynamic(description: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description + PER_JOINT, dynamic_typing=True)
+
+
 PARAMETERS = (
     ('rate_hz', 1000.0, describe('model step and publish rate [Hz]', RATE_HZ_MIN, RATE_HZ_MAX)),
-    ('m', _DEFAULTS.m, describe('moving mass [kg], > 0')),
-    ('b', _DEFAULTS.b, describe('damping [N s/m], >= 0')),
-    ('k', _DEFAULTS.k, describe('stiffness [N/m], > 0')),
-    ('d', _DEFAULTS.d, describe('piezoelectric constant [m/V], > 0')),
-    ('alpha', _DEFAULTS.alpha, describe('Bouc-Wen alpha, >= 0')),
-    ('beta', _DEFAULTS.beta, describe('Bouc-Wen beta [1/V], >= |gamma|')),
-    ('gamma', _DEFAULTS.gamma, describe('Bouc-Wen gamma [1/V], |gamma| <= beta')),
-    ('f_ext', _DEFAULTS.f_ext, describe('external force on the stage [N]')),
-    ('voltage_min', -30.0, describe('lowest voltage the amplifier applies [V]')),
-    ('voltage_max', 150.0, describe('highest voltage the amplifier applies [V]')),
+    ('m', _DEFAULTS.m, _dynamic('moving mass [kg], > 0')),
+    ('b', _DEFAULTS.b, _dynamic('damping [N s/m], >= 0')),
+    ('k', _DEFAULTS.k, _dynamic('stiffness [N/m], > 0')),
+    ('d', _DEFAULTS.d, _dynamic('piezoelectric constant [m/V], > 0')),
+    ('alpha', _DEFAULTS.alpha, _dynamic('Bouc-Wen alpha, >= 0')),
+    ('beta', _DEFAULTS.beta, _dynamic('Bouc-Wen beta [1/V], >= |gamma|')),
+    ('gamma', _DEFAULTS.gamma, _dynamic('Bouc-Wen gamma [1/V], |gamma| <= beta')),
+    ('f_ext', _DEFAULTS.f_ext, _dynamic('external force on the stage [N]')),
+    ('voltage_min', -30.0, _dynamic('lowest voltage the amplifier applies [V]')),
+    ('voltage_max', 150.0, _dynamic('highest voltage the amplifier applies [V]')),
 )
-EXECUTOR = ('executor', 'events', ParameterDescriptor(
-    description='executor of the process: events (rclpy EventsExecutor) or single',
-    read_only=True))
+OUTPUTS = (names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT, names.HYSTERESIS,
+           names.APPLIED_VOLTAGE)
+DEFAULT_OUTPUTS = [names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT]
+READ_ONLY = (
+    ('joint_names', ['piezo'], ParameterDescriptor(
+        description='one actuator per name, in the order of every array', read_only=True)),
+    ('outputs', DEFAULT_OUTPUTS, ParameterDescriptor(
+        description=f'topics to publish, of {", ".join(OUTPUTS)}; joint_states and the '
+        'Float64 ones each tick', read_only=True)),
+    ('executor', 'events', ParameterDescriptor(
+        description='executor of the process: events (rclpy EventsExecutor) or single',
+        read_only=True)),
+)
+# every applied command, and late joiners (a recorder) still get the start: the replay
+# of a recording begins at a return to rest
+APPLIED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _check(values: dict[str, Any]) -> tuple[StageParams, float, CommandFilter]:
+def _check(values: dict[str, Any], joint_names: list[str]):
     """Validate a full parameter set; raises ParameterError with the reason."""
-    params = StageParams(**{n: values[n] for n in PHYSICAL})
-    limits = CommandFilter(values['voltage_min'], values['voltage_max'])
+    params = joint_params(values, joint_names)
+    n = len(joint_names)
+    low, high = (per_joint(k, values[k], n) for k in ('voltage_min', 'voltage_max'))
+    limits = CommandFilter(joint_names, low, high)  # validates each joint's range
     return params, validate_rate(values['rate_hz']), limits
 
 
+def _doubles(values: np.ndarray) -> array:
+    """The fast path of rclpy's sequence<double> fields: an array('d'), no per-element check."""
+    return array('d', values.tobytes())
+
+
+def _stamp(msg, t_ns: int) -> None:
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+
+
 class PiezoStageNode(Node):
-    """Publishes displacement, hysteresis and applied voltage of the simulated stage each tick."""
+    """The simulated stage: one stamped joint_states message per tick for all joints."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('piezo_stage', **kwargs)
-        params, rate_hz, self._filter = _check(declare(self, PARAMETERS))
-        if declare(self, [EXECUTOR, REALTIME])['executor'] not in EXECUTORS:
+        super().__init__(names.STAGE_NODE, **kwargs)
+        fixed = declare(self, READ_ONLY)
+        self._joints = validate_joint_names(fixed['joint_names'])
+        if fixed['executor'] not in EXECUTORS:
             raise ParameterError(f'executor must be one of {", ".join(EXECUTORS)}')
-        self._runner = StageRunner(PiezoStage(params, 1.0 / rate_hz), _period_ns(rate_hz))
-        self._pub_x = self.create_publisher(Float64, 'displacement', 10)
-        self._pub_z = self.create_publisher(Float64, 'hysteresis', 10)
-        self._pub_u = self.create_publisher(Float64, 'applied_voltage', 10)
-        self._pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
-        self._sub = self.create_subscription(Float64, 'voltage', self._on_voltage, 10)
-        self.create_service(Trigger, 'reset', self._on_reset)
-        guard(self, [name for name, _, _ in PARAMETERS], _check)
+        unknown = set(fixed['outputs']) - set(OUTPUTS)
+        if unknown:
+            raise ParameterError(f'outputs: unknown {sorted(unknown)}; choose from {OUTPUTS}')
+        declare(self, [REALTIME])
+        params, rate_hz, self._filter = _check(declare(self, PARAMETERS), self._joints)
+        self._runner = StageRunner(PiezoStage(params), _period_ns(rate_hz))
+        out = set(fixed['outputs'])
+        self._pub_states = self._publisher(out, JointState, names.JOINT_STATES, 10)
+        self._pub_applied = self._publisher(out, JointState, names.APPLIED_COMMANDS, APPLIED_QOS)
+        self._scalar_pubs = [(p, field) for p, field in (
+            (self._publisher(out, Float64, names.DISPLACEMENT, 10), 'x'),
+            (self._publisher(out, Float64, names.HYSTERESIS, 10), 'z'),
+            (self._publisher(out, Float64, names.APPLIED_VOLTAGE, 10), 'u')) if p is not None]
+        self._state_msg = JointState(name=self._joints)
+        self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self._subs = [
+            self.create_subscription(Float64, names.VOLTAGE, self._on_voltage, 10),
+            self.create_subscription(Float64MultiArray, names.VOLTAGE_COMMANDS,
+                                     self._on_voltage_commands, 10),
+            self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_joint_commands,
+                                     10)]
+        self.create_service(Trigger, names.RESET, self._on_reset)
+        guard(self, [name for name, _, _ in PARAMETERS], lambda v: _check(v, self._joints))
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._ticks = self._late_ticks = 0
+        self._published_ns: int | None = None
         self._timer = self._start_timer(rate_hz)
         self.create_timer(1.0, self._publish_diagnostics)
+
+    def _publisher(self, wanted: set[str], msg_type, topic: str, qos):
+        return self.create_publisher(msg_type, topic, qos) if topic in wanted else None
 
     @property
     def commands(self) -> CommandFilter:
@@ -92,70 +150,103 @@ class PiezoStageNode(Node):
                 f'{self._runner.t_ns * 1e-9:.6f} s')
         self._ticks += 1
         self._late_ticks += result.steps > 1
+        self._publish_applied()
+        if self._runner.t_ns == self._published_ns:
+            return  # a tick early on the grid: no new sample, stamps strictly increase
+        self._published_ns = self._runner.t_ns
         stage = self._runner.stage
-        self._pub_x.publish(Float64(data=stage.x))
-        self._pub_z.publish(Float64(data=stage.z))
-        self._pub_u.publish(Float64(data=stage.u))
+        if self._pub_states is not None:
+            msg = self._state_msg
+            _stamp(msg, self._runner.t_ns)
+            msg.position, msg.velocity, msg.effort = (_doubles(a) for a in (
+                stage.x, stage.v, stage.u))
+            self._pub_states.publish(msg)
+        for pub, field in self._scalar_pubs:
+            pub.publish(Float64(data=float(getattr(stage, field)[0])))
+
+    def _publish_applied(self) -> None:
+        applied = self._runner.take_applied()
+        if self._pub_applied is None:
+            return
+        for event in applied:
+            self._pub_applied.publish(applied_message(self._joints, event))
 
     def _on_voltage(self, msg: Float64) -> None:
         now = self.get_clock().now().nanoseconds
-        self._command(msg.data, now)
-        for more in queued(self._sub):  # a burst of commands in one wake-up
-            self._command(more.data, now)
+        for m in (msg, *queued(self._subs[0])):  # a burst of commands in one wake-up
+            self._command(self._filter.every_joint(m.data), now)
 
-    def _command(self, value: float, now_ns: int) -> None:
-        u, verdict = self._filter.filter(value)
-        if verdict is Verdict.REJECTED:
+    def _on_voltage_commands(self, msg: Float64MultiArray) -> None:
+        now = self.get_clock().now().nanoseconds
+        for m in (msg, *queued(self._subs[1])):
+            self._command(self._filter.per_joint(np.asarray(m.data, float)), now)
+
+    def _on_joint_commands(self, msg: JointState) -> None:
+        now = self.get_clock().now().nanoseconds
+        for m in (msg, *queued(self._subs[2])):
+            self._command(self._filter.by_name(m.name, np.asarray(m.effort, float)), now)
+
+    def _command(self, filtered: Filtered, now_ns: int) -> None:
+        if filtered.verdict is Verdict.REJECTED:
             self.get_logger().warning(
-                f'rejected non-finite voltage command {value} '
-                f'({self._filter.rejected} so far); holding the last valid one',
-                throttle_duration_sec=1.0)
+                f'rejected command: {filtered.reason} ({self._filter.rejected} rejected so '
+                'far); holding the last valid voltages', throttle_duration_sec=1.0)
             return
-        if verdict is Verdict.CLAMPED:
-            self.get_logger().warning(
-                f'clamped voltage command {value} V to {u} V '
-                f'({self._filter.clamped} so far)', throttle_duration_sec=1.0)
-        self._runner.command(now_ns, u)
+        if filtered.verdict is Verdict.CLAMPED:
+            self.get_logger().warning(f'{filtered.reason} ({self._filter.clamped} so far)',
+                                      throttle_duration_sec=1.0)
+        self._runner.command(now_ns, filtered.voltage, filtered.joints)
 
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._runner.clear()
-        self._runner.stage.reset()
+        self._runner.reset()
         self.get_logger().info('stage reset to rest (x = v = z = 0, u = 0 V)')
         response.success, response.message = True, 'stage at rest, 0 V applied'
         return response
 
     def _on_parameters_set(self, parameters: list[Parameter]) -> None:
-        names = {p.name for p in parameters}
+        changed = {p.name for p in parameters}
         values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
-        params, rate_hz, new_filter = _check(values)
-        self._filter.set_limits(new_filter.voltage_min, new_filter.voltage_max)
-        low, high, held = new_filter.voltage_min, new_filter.voltage_max, self._runner.stage.u
-        if not low <= held <= high:
-            self._runner.stage.apply(min(max(held, low), high))
-        self._runner.stage.configure(params=params)
-        if 'rate_hz' in names and _period_ns(rate_hz) != self._runner.period_ns:
+        params, rate_hz, limits = _check(values, self._joints)
+        self._filter.set_limits(limits.voltage_min, limits.voltage_max)
+        self._runner.reconfigure(params, limits.voltage_min, limits.voltage_max)
+        if 'rate_hz' in changed and _period_ns(rate_hz) != self._runner.period_ns:
             self._runner.set_period(_period_ns(rate_hz), self.get_clock().now().nanoseconds)
             self.destroy_timer(self._timer)
             self._timer = self._start_timer(rate_hz)
-        if names & set(values):
-            self.get_logger().info(f'parameters now {sorted(names & set(values))} -> '
-                                   f'{ {n: values[n] for n in sorted(names & set(values))} }')
+        if changed & set(values):
+            shown = {n: values[n] for n in sorted(changed & set(values))}
+            self.get_logger().info(f'parameters now {shown}')
 
     def _publish_diagnostics(self) -> None:
         r, f = self._runner, self._filter
-        values = {'ticks': self._ticks, 'late_ticks': self._late_ticks,
-                  'rejected_commands': f.rejected, 'clamped_commands': f.clamped,
-                  'time_jumps_back': r.time_jumps_back,
-                  'model_time_s': (r.t_ns or 0) * 1e-9, 'applied_voltage_v': r.stage.u,
-                  'scheduling': scheduling()}
+        u = r.stage.u
+        values = {'joints': len(self._joints), 'ticks': self._ticks,
+                  'late_ticks': self._late_ticks, 'rejected_commands': f.rejected,
+                  'clamped_commands': f.clamped,
+                  **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
+                  'time_jumps_back': r.time_jumps_back, 'model_time_s': (r.t_ns or 0) * 1e-9,
+                  'applied_voltage_v': float(u[0]), 'applied_voltage_min_v': float(u.min()),
+                  'applied_voltage_max_v': float(u.max()), 'scheduling': scheduling()}
+        ok = not (f.rejected or f.clamped)
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if not (f.rejected or f.clamped) else DiagnosticStatus.WARN,
+            level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
             name=self.get_fully_qualified_name(), hardware_id='piezo_stage (simulated)',
-            message='ok' if not (f.rejected or f.clamped) else 'commands rejected or clamped',
+            message='ok' if ok else 'commands rejected or clamped',
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(array)
+        array_msg = DiagnosticArray(status=[status])
+        array_msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(array_msg)
+
+
+def applied_message(joint_names: list[str], event: Applied) -> JointState:
+    """An applied_commands message: effort = the voltages applied at the stamp; a return to
+    rest also carries position and velocity (the state set then, zero)."""
+    msg = JointState(name=joint_names, effort=_doubles(event.voltage))
+    _stamp(msg, event.t_ns)
+    if event.rest:
+        zeros = _doubles(np.zeros(len(joint_names)))
+        msg.position, msg.velocity = zeros, zeros
+    return msg
 
 
 def _period_ns(rate_hz: float) -> int:
@@ -164,7 +255,7 @@ def _period_ns(rate_hz: float) -> int:
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_stage`."""
-    run('piezo_stage', PiezoStageNode, args)
+    run(names.STAGE_NODE, PiezoStageNode, args)
 
 
 if __name__ == '__main__':
