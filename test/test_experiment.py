@@ -6,9 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from piezo_ros.core.analysis.experiment import load_experiment
+from piezo_ros.core import StageParams, replay
+from piezo_ros.core.analysis.experiment import load_experiment, timeline
+from piezo_ros.core.bag import read_joint_states
+from piezo_ros.core.model.runner import Applied
 from piezo_ros.core.analysis.report import analyse
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,19 +29,36 @@ def one_cycle_bag(tmp_path_factory) -> Path:
     return out
 
 
-def test_one_cycle_matches_the_offline_model(one_cycle_bag):
-    row = analyse(load_experiment(one_cycle_bag))
+def test_one_cycle_equals_the_replay_of_its_input_timeline(one_cycle_bag):
+    """Through three processes and DDS, the recording is the model's trajectory to round-off:
+    the replay of applied_commands at the joint_states stamps gives it back."""
+    e = load_experiment(one_cycle_bag)
+    row = analyse(e)
     peak = row.offline.peak_displacement_m
     assert 80e-6 < peak < 85e-6
-    # the settled displacement depends on the voltage path only: 1 % of the peak. The peak and
-    # the loop width also depend on when the samples came: a waveform or stage held up for
-    # h ms on a ramp lets the stage catch up on its lag (14 ms time constant, about 0.13 um
-    # per ms at 1 Hz), which a busy 2-core host does: 3 % of the peak, the lag itself
-    assert abs(row.node.residual_displacement_m
-               - row.offline.residual_displacement_m) <= 0.01 * peak
-    for field in ('peak_displacement_m', 'loop_width_m'):
-        assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 0.03 * peak, field
-    assert abs(row.node.peak_lag_s - row.offline.peak_lag_s) <= 0.005  # a few 1 ms ticks
+    assert np.max(np.abs(e.recorded.displacement - e.offline.displacement)) <= 1e-12 * peak
+    for field in ('peak_displacement_m', 'residual_displacement_m', 'loop_width_m'):
+        assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 1e-12 * peak
+    assert row.node.peak_lag_s == row.offline.peak_lag_s
+
+
+@pytest.mark.parametrize('change', ['alpha', 'b', 'd', 'lost', 'reordered'])
+def test_the_replay_comparison_fails_on_a_small_error(one_cycle_bag, change):
+    """What the comparison above holds to: a 2 % parameter error or one lost or reordered
+    command is far outside it."""
+    states = read_joint_states(one_cycle_bag, 'joint_states')
+    events = timeline(read_joint_states(one_cycle_bag, 'applied_commands'))
+    params = StageParams()
+    if change in ('alpha', 'b', 'd'):
+        params = params.with_values(**{change: getattr(params, change) * 1.02})
+    elif change == 'lost':
+        del events[len(events) // 3]
+    else:
+        i = len(events) // 3
+        events[i], events[i + 1] = (Applied(events[i].t_ns, events[i + 1].voltage),
+                                    Applied(events[i + 1].t_ns, events[i].voltage))
+    x = replay(params, events, states.stamps_ns).displacement[:, 0]
+    assert np.max(np.abs(x - states.position[:, 0])) > 1e-9 * np.max(states.position)
 
 
 def test_report_writes_figures_and_tables(one_cycle_bag, tmp_path):

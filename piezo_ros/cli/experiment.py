@@ -16,11 +16,12 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
+from piezo_ros.core import names
 from piezo_ros.core.analysis.experiment import TAIL_S
 from piezo_ros.nodes.services import call_again_until
 from piezo_ros.nodes.waveform import DONE_QOS
 
-TOPICS = ('voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done')
+TOPICS = (names.VOLTAGE, names.JOINT_STATES, names.APPLIED_COMMANDS, names.WAVEFORM_DONE)
 
 
 class ExperimentError(RuntimeError):
@@ -69,17 +70,19 @@ class ExperimentRun:
                 self.procs[name] = subprocess.Popen(  # the child keeps its own copy of the file
                     [sys.executable, '-m', module, '--ros-args', *params],
                     stdout=log, stderr=subprocess.STDOUT)
-        start = node.create_client(Trigger, 'start')
-        stop = node.create_client(Trigger, 'stop')
+        start = node.create_client(Trigger, names.START)
+        stop = node.create_client(Trigger, names.STOP)
         done: list[bool] = []
-        node.create_subscription(Bool, 'waveform_done', lambda m: done.append(m.data), DONE_QOS)
+        node.create_subscription(Bool, names.WAVEFORM_DONE, lambda m: done.append(m.data),
+                                 DONE_QOS)
         playing: list[bool] = []
-        voltage = node.create_subscription(Float64, 'voltage', lambda _m: playing.append(True), 10)
+        voltage = node.create_subscription(Float64, names.VOLTAGE,
+                                           lambda _m: playing.append(True), 10)
 
         def recorder_ready() -> bool:
             infos = (node.get_subscriptions_info_by_topic(node.resolve_topic_name(t))
                      for t in TOPICS)
-            return all(any(i.node_name == 'piezo_recorder' for i in info) for info in infos)
+            return all(any(i.node_name == names.RECORDER_NODE for i in info) for info in infos)
 
         self._wait(lambda: start.service_is_ready() and stop.service_is_ready()
                    and recorder_ready() and voltage.get_publisher_count() > 0,

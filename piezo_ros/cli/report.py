@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from piezo_ros.core.bag import BagError
-from piezo_ros.core.analysis.experiment import load_experiment
+from piezo_ros.core.analysis.experiment import load_experiments
 from piezo_ros.core.analysis.report import write_report
 
 
@@ -17,7 +17,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, required=True, help='directory for figures/tables')
     args = parser.parse_args(argv)
     try:
-        experiments = [load_experiment(b) for b in args.bags]
+        experiments = [e for b in args.bags for e in load_experiments(b)]
         _, written = write_report(experiments, args.out)
     except (BagError, ValueError) as exc:
         print(f'piezo_report: {exc}', file=sys.stderr)

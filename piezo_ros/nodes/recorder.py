@@ -18,13 +18,15 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
+from piezo_ros.core import names
 from piezo_ros.core.bag import BackgroundWriter, BagError, BagWriter, message_definition
 from piezo_ros.core.bag.metadata import qos_yaml
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare
 from piezo_ros.nodes.spin import run
 
-DEFAULT_TOPICS = ['voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done']
+DEFAULT_TOPICS = [names.VOLTAGE, names.VOLTAGE_COMMANDS, names.JOINT_COMMANDS, names.JOINT_STATES,
+                  names.APPLIED_COMMANDS, names.DISPLACEMENT, names.WAVEFORM_DONE]
 
 
 def _ro(description: str) -> ParameterDescriptor:
@@ -42,7 +44,7 @@ PARAMETERS = (
     ('flush_interval_s', 0.5, _ro('write the open chunk at least this often [s]')),
     ('qos_depth', 10000, _ro('subscription queue per topic; 0 = keep all (a reliable '
                              'publisher then waits rather than a message is dropped)')),
-    ('provenance_nodes', ['piezo_stage', 'piezo_waveform'],
+    ('provenance_nodes', [names.STAGE_NODE, names.WAVEFORM_NODE],
      _ro('nodes whose parameters go into the bag as metadata')),
     ('discovery_period_s', 0.1, _ro('how often to look for the topics to record [s]')),
 )
@@ -73,7 +75,7 @@ class RecorderNode(Node):
     """Records topics as received serialized bytes, log time = receive time on the node clock."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('piezo_recorder', **kwargs)
+        super().__init__(names.RECORDER_NODE, **kwargs)
         self._p = declare(self, PARAMETERS)
         output = self._p['output'] or time.strftime('runs/piezo_%Y_%m_%d-%H_%M_%S')
         self.finished = Future()
@@ -245,7 +247,7 @@ def main(args: list[str] | None = None) -> None:
     # while the writing thread compresses and indexes a chunk, the executor thread waits for
     # the GIL up to the switch interval before it can stamp a message: 0.5 ms, not 5 ms
     sys.setswitchinterval(5e-4)
-    run('piezo_recorder', RecorderNode, args)
+    run(names.RECORDER_NODE, RecorderNode, args)
 
 
 if __name__ == '__main__':

@@ -12,6 +12,7 @@ from rclpy.task import Future
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
+from piezo_ros.core import names
 from piezo_ros.core.model.params import RATE_HZ_MAX, RATE_HZ_MIN, validate_rate
 from piezo_ros.core.signals.waveforms import SHAPES, Waveform
 from piezo_ros.nodes.params import declare, describe, guard
@@ -50,14 +51,14 @@ class WaveformNode(Node):
     """Plays a Waveform on `voltage`; signals `waveform_done` (latched) after the last cycle."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('piezo_waveform', **kwargs)
+        super().__init__(names.WAVEFORM_NODE, **kwargs)
         values = declare(self, PARAMETERS)
         declare(self, [REALTIME])
         self._waveform, rate_hz = _check(values)
-        self._pub = self.create_publisher(Float64, 'voltage', 10)
-        self._pub_done = self.create_publisher(Bool, 'waveform_done', DONE_QOS)
-        self.create_service(Trigger, 'start', self._on_start)
-        self.create_service(Trigger, 'stop', self._on_stop)
+        self._pub = self.create_publisher(Float64, names.VOLTAGE, 10)
+        self._pub_done = self.create_publisher(Bool, names.WAVEFORM_DONE, DONE_QOS)
+        self.create_service(Trigger, names.START, self._on_start)
+        self.create_service(Trigger, names.STOP, self._on_stop)
         guard(self, [name for name, _, _ in PARAMETERS], _check)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._start_ns: int | None = None
@@ -124,7 +125,7 @@ class WaveformNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_waveform`."""
-    run('piezo_waveform', WaveformNode, args)
+    run(names.WAVEFORM_NODE, WaveformNode, args)
 
 
 if __name__ == '__main__':

@@ -1,4 +1,4 @@
-"""One experiment's data: the recorded trace, the waveform that drove it, its offline twin."""
+"""One experiment's data: the recorded trace, the waveform that drove it, its exact replay."""
 from __future__ import annotations
 
 import json
@@ -8,45 +8,39 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from piezo_ros.core import names
 from piezo_ros.core.analysis.metrics import Trace
-from piezo_ros.core.bag import BagError, TopicData, bag_files, read_topic
-from piezo_ros.core.model.stage import simulate
-from piezo_ros.core.model.params import StageParams
+from piezo_ros.core.bag import BagError, JointStates, bag_files, read_joint_states
+from piezo_ros.core.model.params import ParameterError, StageParams, joint_params
+from piezo_ros.core.model.replay import replay
+from piezo_ros.core.model.runner import Applied
 from piezo_ros.core.signals.waveforms import Waveform
 
-TAIL_S = 0.2  # simulated time after the last cycle, as the experiment records
+TAIL_S = 0.2  # time recorded after the last cycle, for the stage to settle
 
 
 @dataclass(frozen=True)
 class Experiment:
-    """A recorded run and what it was run with."""
+    """A recorded run of one joint, what it was run with, and its input timeline.
+
+    Attributes:
+        name: Bag name (with the joint's where the stage had several).
+        recorded: x and the applied voltage from each joint_states message, time from the
+            waveform's first sample; settled from z recomputed on the applied path.
+        offline: The exact replay of `applied_commands` at the same stamps.
+    """
 
     name: str
     recorded: Trace
+    offline: Trace
     waveform: Waveform
     params: StageParams
     rate_hz: float
-
-    def offline(self) -> Trace:
-        """The core's offline simulation of the same waveform at the stage's rate, from rest."""
-        dt = 1.0 / self.rate_hz
-        n = int(round((self.waveform.duration_s + TAIL_S) / dt)) + 1
-        t = np.arange(n) * dt
-        res = simulate(self.waveform.sample(t), dt, self.params)
-        return Trace(t, res.voltage, res.displacement, settled(self.params, res.voltage,
-                                                               res.hysteresis))
 
 
 def settled(p: StageParams, u: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Where the stage comes to rest under each held voltage: d u - z + f_ext / k [m]."""
     return p.d * u - z + p.f_ext / p.k
-
-
-def _nearest(data: TopicData, times_ns: np.ndarray) -> np.ndarray:
-    """Values of data at its samples nearest in time to times_ns."""
-    i = np.clip(np.searchsorted(data.times_ns, times_ns), 1, data.times_ns.size - 1)
-    i -= (times_ns - data.times_ns[i - 1]) < (data.times_ns[i] - times_ns)
-    return data.values[i]
 
 
 def provenance(bag: str | Path) -> dict[str, dict]:
@@ -63,28 +57,54 @@ def provenance(bag: str | Path) -> dict[str, dict]:
     return out
 
 
-def load_experiment(bag: str | Path) -> Experiment:
-    """Read a bag made by piezo_experiment (or any bag with the stage's topics and provenance).
+def timeline(applied: JointStates) -> list[Applied]:
+    """The stage's input timeline from its applied_commands (position marks a rest)."""
+    return [Applied(int(t), u, rest=not np.isnan(x[0])) for t, u, x in
+            zip(applied.stamps_ns.tolist(), applied.effort, applied.position)]
+
+
+def load_experiments(bag: str | Path) -> list[Experiment]:
+    """Read a bag made by piezo_experiment (or any bag with the stage's joint_states,
+    applied_commands and the provenance of piezo_stage and piezo_waveform): one
+    Experiment per joint.
 
     Raises:
-        BagError: If a topic or the provenance of piezo_stage and piezo_waveform is missing.
+        BagError: If a topic or the provenance is missing, or the timeline cannot be replayed.
     """
     bag = Path(bag)
     nodes = provenance(bag)
-    missing = {'piezo_stage', 'piezo_waveform'} - set(nodes)
+    missing = {names.STAGE_NODE, names.WAVEFORM_NODE} - set(nodes)
     if missing:
         raise BagError(f'{bag} has no parameters of {", ".join(sorted(missing))}')
     wave_fields = {f.name for f in fields(Waveform)}
     waveform = Waveform(**{k: (tuple(v) if k == 'levels' else v)
-                           for k, v in nodes['piezo_waveform'].items() if k in wave_fields})
-    stage = nodes['piezo_stage']
-    params = StageParams(**{f.name: stage[f.name] for f in fields(StageParams)})
-    t0 = read_topic(bag, 'voltage').times_ns[0]
-    x = read_topic(bag, 'displacement')
-    # each tick publishes displacement, hysteresis, applied_voltage: pair by receive time
-    u = _nearest(read_topic(bag, 'applied_voltage'), x.times_ns)
-    z = _nearest(read_topic(bag, 'hysteresis'), x.times_ns)
-    keep = x.times_ns >= t0
-    recorded = Trace((x.times_ns[keep] - t0) * 1e-9, u[keep], x.values[keep],
-                     settled(params, u, z)[keep])
-    return Experiment(bag.name, recorded, waveform, params, float(stage['rate_hz']))
+                           for k, v in nodes[names.WAVEFORM_NODE].items() if k in wave_fields})
+    stage = nodes[names.STAGE_NODE]
+    states = read_joint_states(bag, names.JOINT_STATES)
+    events = timeline(read_joint_states(bag, names.APPLIED_COMMANDS))
+    try:
+        params = joint_params(stage, list(states.names))
+        twin = replay(params, events, states.stamps_ns)
+    except ParameterError as exc:
+        raise BagError(f'{bag}: {exc}') from exc
+    moves = [e.t_ns for e in events if not e.rest]
+    if not moves:
+        raise BagError(f'{bag}: the stage applied no command')
+    keep = states.stamps_ns >= moves[0]
+    t = (states.stamps_ns[keep] - moves[0]) * 1e-9
+    out = []
+    for j, joint in enumerate(states.names):
+        p, z = params[j], twin.hysteresis[keep, j]
+        u = states.effort[keep, j]
+        name = bag.name if len(states.names) == 1 else f'{bag.name}_{joint}'
+        out.append(Experiment(
+            name, Trace(t, u, states.position[keep, j], settled(p, u, z)),
+            Trace(t, twin.voltage[keep, j], twin.displacement[keep, j],
+                  settled(p, twin.voltage[keep, j], z)),
+            waveform, p, float(stage['rate_hz'])))
+    return out
+
+
+def load_experiment(bag: str | Path) -> Experiment:
+    """The first joint's Experiment of a bag (see load_experiments)."""
+    return load_experiments(bag)[0]

@@ -32,7 +32,7 @@ def analyse(experiment: Experiment) -> Row:
     """Metrics of the recording and of its offline twin."""
     w = experiment.waveform
     return Row(experiment.name, w.amplitude, loop_metrics(experiment.recorded, w),
-               loop_metrics(experiment.offline(), w))
+               loop_metrics(experiment.offline, w))
 
 
 def write_report(experiments: list[Experiment], out: Path) -> tuple[list[Row], list[Path]]:
@@ -40,7 +40,7 @@ def write_report(experiments: list[Experiment], out: Path) -> tuple[list[Row], l
     out.mkdir(parents=True, exist_ok=True)
     rows, written = [], []
     for e in experiments:
-        offline = e.offline()
+        offline = e.offline
         written += [figures.time_figure(e.name, e.recorded, offline, out / f'{e.name}_time.png'),
                     figures.loop_figure(e.name, e.recorded, offline, out / f'{e.name}_loop.png'),
                     figures.cycle_figure(e.name, e.recorded, e.waveform.period_s,
@@ -54,7 +54,7 @@ def write_report(experiments: list[Experiment], out: Path) -> tuple[list[Row], l
         w = csv.writer(f)
         w.writerow(['experiment', 'amplitude_V'] + [
             f'{field}_{kind}' for _, field, _, _ in QUANTITIES
-            for kind in ('node', 'offline', 'difference')])
+            for kind in ('node', 'replay', 'difference')])
         for r in rows:
             w.writerow([r.name, r.amplitude_v] + [
                 v for _, field, _, _ in QUANTITIES for v in _triple(r, field)])
@@ -69,7 +69,7 @@ def _triple(row: Row, field: str) -> tuple[float, float, float]:
 def markdown_table(rows: list[Row]) -> str:
     """One row per experiment: each quantity through the nodes / offline / difference."""
     head = ['experiment', 'amplitude [V]'] + [
-        f'{title} [{unit}] node / offline / diff' for title, _, _, unit in QUANTITIES]
+        f'{title} [{unit}] node / replay / diff' for title, _, _, unit in QUANTITIES]
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for r in rows:
         cells = [r.name, f'{r.amplitude_v:g}']

@@ -60,6 +60,103 @@ def bag_files(bag: str | Path) -> list[Path]:
     return files
 
 
+@dataclass(frozen=True)
+class JointStates:
+    """A sensor_msgs/JointState topic: header stamps [ns] and one row per message.
+
+    Attributes:
+        names: Joint names (of the first message; every message must have the same).
+        stamps_ns: header.stamp of each message, in log-time order.
+        position, velocity, effort: (messages, joints); a message with an empty field has
+            NaN there (applied_commands carries position only on a return to rest).
+    """
+
+    topic: str
+    names: tuple[str, ...]
+    stamps_ns: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+def _cdr_joint_state(data: bytes) -> tuple[int, list[str], list[np.ndarray]]:
+    """Decode a CDR sensor_msgs/JointState (alignment counted after the 4-byte header)."""
+    endian = '<' if data[1] == 1 else '>'
+    pos = 4
+
+    def align(n: int) -> None:
+        nonlocal pos
+        pos += (-(pos - 4)) % n
+
+    def uint32() -> int:
+        nonlocal pos
+        align(4)
+        (value,) = struct.unpack_from(endian + 'I', data, pos)
+        pos += 4
+        return value
+
+    def string() -> str:
+        nonlocal pos
+        size = uint32()
+        text = data[pos:pos + size - 1].decode()
+        pos += size
+        return text
+
+    sec = struct.unpack_from(endian + 'i', data, 4)[0]
+    pos = 8
+    stamp = sec * 1_000_000_000 + uint32()
+    string()  # frame_id
+    names = [string() for _ in range(uint32())]
+    arrays = []
+    for _ in range(3):
+        n = uint32()
+        if n:
+            align(8)
+        arrays.append(np.frombuffer(data, np.dtype(endian + 'f8'), n, pos).astype(float))
+        pos += 8 * n
+    return stamp, names, arrays
+
+
+def read_joint_states(bag: str | Path, topic: str = 'joint_states') -> JointStates:
+    """Stamps and arrays of a sensor_msgs/JointState topic.
+
+    Raises:
+        BagError: If the topic is absent, not a JointState, or its joints change.
+    """
+    name = topic if topic.startswith('/') else '/' + topic
+    rows: list[tuple[int, int, list[np.ndarray]]] = []
+    joints: list[str] | None = None
+    for schema, message in _messages(bag, name):
+        if schema.name != 'sensor_msgs/msg/JointState':
+            raise BagError(f'{name} in {bag} is {schema.name}, not sensor_msgs/msg/JointState')
+        stamp, names, arrays = _cdr_joint_state(message.data)
+        if joints is None:
+            joints = names
+        elif names != joints:
+            raise BagError(f'{name} in {bag} changes its joints from {joints} to {names}')
+        rows.append((message.log_time, stamp, arrays))
+    if joints is None:
+        raise BagError(f'no messages on {name} in {bag}')
+    rows.sort(key=lambda r: r[0])
+    n = len(joints)
+    fields = [np.array([a[i] if a[i].size == n else np.full(n, np.nan) for _, _, a in rows])
+              .reshape(len(rows), n) for i in range(3)]
+    return JointStates(name, tuple(joints), np.array([r[1] for r in rows], dtype=np.int64),
+                       *fields)
+
+
+def _messages(bag: str | Path, topic: str):
+    """(schema, message) of one topic over the bag's files, with read errors as BagError."""
+    for path in bag_files(bag):
+        try:
+            with open(path, 'rb') as stream:
+                for schema, _channel, message in make_reader(stream).iter_messages(
+                        topics=[topic]):
+                    yield schema, message
+        except (McapError, struct.error, OSError, ValueError) as exc:
+            raise BagError(f'{path} cannot be read ({exc}); try piezo_bag_recover') from exc
+
+
 def read_topic(bag: str | Path, topic: str) -> TopicData:
     """Times and values of a single-number std_msgs topic (Float64, Int32, Bool, ...).
 
@@ -74,20 +171,14 @@ def read_topic(bag: str | Path, topic: str) -> TopicData:
     times: list[int] = []
     values: list[float] = []
     found = False
-    for path in bag_files(bag):
-        try:
-            with open(path, 'rb') as stream:
-                for schema, channel, message in make_reader(stream).iter_messages(topics=[name]):
-                    found = True
-                    fmt = _NUMERIC.get(schema.name)
-                    if fmt is None:
-                        raise BagError(f'{name} in {bag} is {schema.name}, not a single number')
-                    endian = '<' if message.data[1] == 1 else '>'
-                    times.append(message.log_time)
-                    values.append(struct.unpack_from(endian + fmt, message.data, 4)[0])
-                    del channel
-        except (McapError, struct.error, OSError) as exc:
-            raise BagError(f'{path} cannot be read ({exc}); try recover_bag') from exc
+    for schema, message in _messages(bag, name):
+        found = True
+        fmt = _NUMERIC.get(schema.name)
+        if fmt is None:
+            raise BagError(f'{name} in {bag} is {schema.name}, not a single number')
+        endian = '<' if message.data[1] == 1 else '>'
+        times.append(message.log_time)
+        values.append(struct.unpack_from(endian + fmt, message.data, 4)[0])
     if not found:
         raise BagError(f'no messages on {name} in {bag}')
     order = np.argsort(np.asarray(times, dtype=np.int64), kind='stable')
