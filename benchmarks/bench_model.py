@@ -12,7 +12,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from reference import reference_held  # noqa: E402
 
 from benchmarks.common import write_table  # noqa: E402
-from piezo_ros.core import PiezoStage, StageParams, simulate  # noqa: E402
+from piezo_ros.core import PiezoStage, StageParams, hysteresis_update, simulate  # noqa: E402
+from piezo_ros.core.model.discretize import zoh  # noqa: E402
 from piezo_ros.core.signals.waveforms import Waveform  # noqa: E402
 
 P = StageParams()
@@ -126,6 +127,60 @@ def step_cost() -> None:
                 'Targets: <= 2 µs/step, >= 1e6 samples/s.')
 
 
+def _scalar_steps(joints: int, u: np.ndarray) -> float:
+    """Seconds per step of a Python loop over scalar stages: the closed forms on floats."""
+    p = StageParams()
+    c = zoh(p.m, p.b, p.k, 1e-3)
+    ad, kd = p.alpha * p.d, p.k * p.d
+    x, v, z, prev = [0.0] * joints, [0.0] * joints, [0.0] * joints, [0.0] * joints
+    start = time.perf_counter()
+    for value in u.tolist():
+        for j in range(joints):
+            z[j] = hysteresis_update(z[j], value - prev[j], ad, p.beta, p.gamma)
+            prev[j] = value
+            f = kd * value - p.k * z[j]
+            x[j], v[j] = (c.p00 * x[j] + c.p01 * v[j] + c.g0 * f,
+                          c.p10 * x[j] + c.p11 * v[j] + c.g1 * f)
+    return (time.perf_counter() - start) / u.size
+
+
+def joints() -> None:
+    """The vectorised model for 1 ... 10000 joints against a loop of scalar stages."""
+    rows = []
+    u = Waveform(amplitude=100.0).sample(np.arange(2000) * 1e-3)
+    for n in (1, 10, 100, 1000, 10000):
+        params = [StageParams(alpha=0.36 + 0.04 * j / n) for j in range(n)]
+        stage = PiezoStage(params, 1e-3)
+        spread = np.linspace(0.8, 1.0, n)
+        steps = max(50, min(2000, 200_000 // n))
+        start = time.perf_counter()
+        for value in u[:steps]:
+            stage.advance()
+        held = (time.perf_counter() - start) / steps
+        commands = [value * spread for value in u[:steps]]
+        start = time.perf_counter()
+        for command in commands:
+            stage.apply(command)
+            stage.advance()
+        moving = (time.perf_counter() - start) / steps
+        scalar = _scalar_steps(n, u[:max(5, min(500, 20_000 // n))])
+        samples = max(200, min(20_000, 2_000_000 // n))
+        trace_u = np.outer(Waveform(amplitude=100.0).sample(np.arange(samples) * 1e-4), spread)
+        _, t_trace = timed(simulate, trace_u, 1e-4, params)
+        rows.append([n, f'{held * 1e6:.1f}', f'{moving * 1e6:.1f}', f'{scalar * 1e6:.1f}',
+                     f'{scalar / moving:.1f}', f'{trace_u.size / t_trace:.3g}'])
+    write_table('joints_model', 'The model over many joints (one call for all)',
+                ['joints', 'step, voltages held [µs]', 'step with new voltages on every joint '
+                 '[µs]', 'loop of scalar stages [µs/step]', 'speed-up', 'offline trace '
+                 '[joint-samples/s]'], rows,
+                'A step: advance() of all joints; with new voltages: apply() (the exact '
+                'hysteresis update) then advance(). The loop: the same closed forms on Python '
+                'floats, joint by joint. Offline: simulate() of a 10 kHz triangle, a column per '
+                'joint with its own amplitude and alpha. Targets: 1000 joints <= 30 µs per '
+                'step; >= 1e8 joint-samples/s offline.')
+
+
 if __name__ == '__main__':
     accuracy()
     step_cost()
+    joints()

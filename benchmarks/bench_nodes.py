@@ -12,6 +12,7 @@ import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
@@ -43,13 +44,16 @@ def _diagnostics(probe: Probe) -> list[dict]:
     return diag
 
 
-def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
+def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
+                 topic: str = 'displacement', msg_type=Float64) -> dict:
+    """The stage's ticks as seen on `topic` by a probe in another process; extra: more
+    stage parameters."""
     proc = start('piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}', '-p',
-                 f'executor:={executor}', '-p', f'realtime_priority:={priority}')
+                 f'executor:={executor}', '-p', f'realtime_priority:={priority}', *extra)
     probe = Probe('timing_probe', message_info=True)
     received: list[tuple[int, int, int]] = []  # arrival, publisher stamp, sequence number
     try:
-        probe.node.create_subscription(Float64, 'displacement', lambda _m, info: received.append(
+        probe.node.create_subscription(msg_type, topic, lambda _m, info: received.append(
             (time.monotonic_ns(), info['source_timestamp'], info['publication_sequence_number'])),
             1000)
         diag = _diagnostics(probe)
@@ -73,7 +77,7 @@ def stage_timing(rate_hz: float, executor: str, priority: int) -> dict:
     # clock minus model time when each diagnostics message went out: one period plus the
     # lateness of the tick due then, if model time keeps up; growing, if it drifted
     behind = np.asarray([d['stamp'] - d['model_time_s'] for d in window]) * 1e3
-    return {'published': int(seq[-1] - seq[0] + 1),
+    return {'published': int(seq[-1] - seq[0] + 1), 'received': int(seq.size),
             'fraction': (seq[-1] - seq[0] + 1) / (WINDOW_S * rate_hz),
             'p50': np.percentile(periods, 50), 'p99': np.percentile(periods, 99),
             'max': periods.max(),
@@ -184,12 +188,41 @@ def flood(priority: int, rate_hz: float = 10_000.0) -> list:
             n, recorded.get('/voltage', 0), f'{(rss1 - rss0) / 1024:+.1f}']
 
 
+def joints_table() -> None:
+    """One joint_states message per tick for 1, 100 and 1000 joints at 1 kHz, and 5 kHz
+    with joint_states alone against the three Float64 topics of one joint."""
+    rows = []
+    cases = [(1000.0, n, ['joint_states']) for n in (1, 100, 1000)] + [
+        (5000.0, 1, ['joint_states']), (5000.0, 1, ['displacement', 'hysteresis',
+                                                    'applied_voltage'])]
+    for rate, joints, outputs in cases:
+        names = '[' + ', '.join(f"'j{i}'" for i in range(joints)) + ']'
+        topic, msg_type = (('joint_states', JointState) if outputs == ['joint_states']
+                           else ('displacement', Float64))
+        r = stage_timing(rate, 'events', PRIORITY, '-p', f'joint_names:={names}', '-p',
+                         f'outputs:=[{", ".join(outputs)}]', topic=topic, msg_type=msg_type)
+        f = r['floor']
+        rows.append([f'{rate:g}', joints, ' + '.join(outputs), r['published'],
+                     f'{r["fraction"]:.4f}', f'{f["fraction"]:.4f}',
+                     f'{r["fraction"] - f["fraction"]:+.4f}', f'{r["p99"]:.3f}',
+                     f'{f["p99"]:.3f}', r['received'], f'{r["cpu"]:.2f}'])
+    write_table('joints', f'Many joints, one stamped message per tick ({WINDOW_S:g} s per row)',
+                ['rate [Hz]', 'joints', 'published per tick', 'published', 'fraction of ticks',
+                 'floor: fraction', 'stage - floor', 'period p99 [ms]', 'floor: p99 [ms]',
+                 'received by a client in another process', 'stage CPU [cores]'], rows,
+                'As the timing table, measured on the first topic named (joint_states, or '
+                'displacement for the three Float64 topics). Targets: 1000 joints at 1 kHz '
+                'within 0.5 % of the floor; 5 kHz with joint_states only within 1 % of the '
+                'floor; the client receives what was published.')
+
+
 def _scheduling(priority: int) -> str:
     return f'FIFO {priority}' if priority else 'normal'
 
 
 def main() -> None:
     timing_table()
+    joints_table()
     write_table('latency', 'Voltage command to first displacement reflecting it (1 kHz)',
                 ['probes', 'p50 [ms]', 'p99 [ms]', 'max [ms]', 'callback p50 [ms]',
                  'callback p99 [ms]'], [latency()],

@@ -8,9 +8,11 @@ from benchmarks.common import OUT
 def main() -> None:
     bench_model.accuracy()
     bench_model.step_cost()
+    bench_model.joints()
     bench_nodes.main()
     bench_recorder.main()
-    names = ('model_accuracy', 'step_cost', 'node_timing', 'latency', 'flood', 'recorder')
+    names = ('model_accuracy', 'step_cost', 'joints_model', 'node_timing', 'joints', 'latency',
+             'flood', 'recorder')
     (OUT / 'README.md').write_text('# Benchmark results\n\n' + '\n'.join(
         (OUT / f'{n}.md').read_text() for n in names))
     print(f'tables written to {OUT}/')

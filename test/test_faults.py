@@ -20,7 +20,7 @@ from ros_helpers import graph
 from std_msgs.msg import Float64
 
 from piezo_ros.core import StageParams
-from piezo_ros.core.bag import read_topic, recover_bag
+from piezo_ros.core.bag import read_joint_states, read_topic, recover_bag
 
 pytestmark = pytest.mark.faults
 REPO = Path(__file__).resolve().parents[1]
@@ -103,8 +103,10 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the flood
     recorded = counts(bag)
     assert recorded['/voltage'] == n  # nothing lost by the recorder
-    assert {'/displacement', '/hysteresis', '/applied_voltage', '/diagnostics'} <= set(recorded)
-    assert all(np.isfinite(read_topic(bag, 'displacement').values))
+    assert {'/displacement', '/joint_states', '/applied_commands', '/diagnostics'} <= set(recorded)
+    assert recorded['/applied_commands'] == n + 1  # every command applied, and the start
+    states = read_joint_states(bag, 'joint_states')
+    assert np.all(np.isfinite(states.position)) and np.all(np.diff(states.stamps_ns) > 0)
 
 
 def test_stage_restart_resumes_from_rest_and_recording_continues(tmp_path):

@@ -46,3 +46,22 @@ def test_colcon_build_installs_executables_config_and_marker(tmp_path):
         timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert 'rate_hz out of range' in proc.stderr + proc.stdout
+
+
+def test_ros2_control_snippet_is_wired_to_the_stage_topics():
+    """The URDF snippet for topic_based_ros2_control: the stage's topics, state interfaces
+    position/velocity/effort, an effort (voltage) command, and a threshold that sends."""
+    import xml.etree.ElementTree as ET
+
+    from piezo_ros.core import names
+    root = ET.parse(REPO / 'config' / 'piezo_ros2_control.urdf.xacro').getroot()
+    hardware = root.find('ros2_control/hardware')
+    assert hardware.find('plugin').text == 'topic_based_ros2_control/TopicBasedSystem'
+    params = {p.get('name'): p.text for p in hardware.findall('param')}
+    assert params['joint_commands_topic'] == names.JOINT_COMMANDS
+    assert params['joint_states_topic'] == names.JOINT_STATES
+    assert float(params['trigger_joint_command_threshold']) < 0.0
+    macro = root.find('{http://www.ros.org/wiki/xacro}macro/joint')
+    assert [c.get('name') for c in macro.findall('command_interface')] == ['effort']
+    assert [s.get('name') for s in macro.findall('state_interface')] == [
+        'position', 'velocity', 'effort']

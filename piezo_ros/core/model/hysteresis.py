@@ -106,12 +106,12 @@ class BoucWen:
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
             self._y_inf_towards = self.alpha_d / self._c_towards
             self._y_inf_away = self.alpha_d / self._c_away
+            self._dy_inf = self._y_inf_towards - self._y_inf_away
         self._fast = bool(np.all(self._c_towards > 0.0) and np.all(self._c_away > 0.0)
                           and np.all(np.isfinite(self._y_inf_towards))
                           and np.all(np.isfinite(self._y_inf_away)))
         # towards the zero instead of away from it: the differences to add
         self._dc = self._c_towards - self._c_away
-        self._dy_inf = self._y_inf_towards - self._y_inf_away
         self._beta, self._gamma = beta, gamma
 
     def rest(self) -> np.ndarray:

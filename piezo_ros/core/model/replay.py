@@ -24,7 +24,7 @@ class Replayed:
 
 def replay(params: Joints, applied: Sequence[Applied], times_ns: np.ndarray) -> Replayed:
     """Run the model through the applied voltages at their instants, from the first return
-    to rest, and take its state at times_ns.
+    to rest, and take its state at times_ns (before what is stamped at the same instant).
 
     The stage publishes both (`applied_commands`, `joint_states`), so the replay of a
     recording equals what the stage published to round-off: the model is exact between
@@ -49,7 +49,8 @@ def replay(params: Joints, applied: Sequence[Applied], times_ns: np.ndarray) -> 
     out = {k: np.empty((times_ns.size, n)) for k in ('x', 'v', 'z', 'u')}
     t, e = events[0].t_ns, 0
     for i, sample in enumerate(times_ns.tolist()):
-        while e < len(events) and events[e].t_ns <= sample:
+        # what is stamped at a sample's instant acts after it, as in StageRunner
+        while e < len(events) and events[e].t_ns < sample:
             stage.advance_by((events[e].t_ns - t) * 1e-9)
             t = events[e].t_ns
             if events[e].rest:

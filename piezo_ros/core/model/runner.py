@@ -34,7 +34,8 @@ class StageRunner:
     the exact hold of the voltage before it), so no sampling delay is added, a late
     tick is caught up exactly as if it had been on time, and physical time never
     drifts. Between commands the model advances in whole grid steps. Every applied
-    command, and every return to rest, is kept in `applied` until taken.
+    command, and every return to rest, is kept until `take_applied`. The state at a
+    sample's instant is the one reached there, before what is stamped at that instant.
     """
 
     def __init__(self, stage: PiezoStage, period_ns: int) -> None:
@@ -139,9 +140,10 @@ class StageRunner:
         self._applied.append(Applied(self._t_ns, self.stage.u.copy()))
 
     def _run_to(self, t_ns: int) -> None:
-        """Advance the model exactly to t_ns, applying each command due by then at its
-        own instant."""
-        while self._pending and self._pending[0][0] <= t_ns:
+        """Advance the model exactly to t_ns, applying each command stamped before then at
+        its own instant; one stamped t_ns acts from there on, after the sample at t_ns (so
+        a sample is never ambiguous, whether the command came before the tick or after)."""
+        while self._pending and self._pending[0][0] < t_ns:
             at_ns, u, joints = self._pending.popleft()
             self._move_to(at_ns)
             self._apply(u, joints)
@@ -167,6 +169,6 @@ class StageRunner:
             self._t_ns = t_ns
 
     def _apply_due(self) -> None:
-        while self._pending and self._pending[0][0] <= self._t_ns:
+        while self._pending and self._pending[0][0] < self._t_ns:
             _, u, joints = self._pending.popleft()
             self._apply(u, joints)

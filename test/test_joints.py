@@ -1,0 +1,161 @@
+"""The core over many joints: against the scalar closed forms, the reference, and itself."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from reference import reference_held
+from waves import paper_triangle
+
+from piezo_ros.core import (BoucWen, ParameterError, PiezoStage, StageParams,
+                            hysteresis_update, joint_params, replay, simulate)
+from piezo_ros.core.model.commands import CommandFilter, Verdict
+from piezo_ros.core.model.discretize import zoh
+from piezo_ros.core.model.runner import StageRunner
+
+JOINTS = (StageParams(alpha=0.36), StageParams(alpha=0.38, k=2.5e5, b=3000.0),
+          StageParams(alpha=0.40, beta=0.05, gamma=-0.01, m=1.5))
+
+
+def scalar_trace(u: np.ndarray, p: StageParams, dt: float) -> np.ndarray:
+    """The scalar core of one joint, as it was: the closed forms on Python floats."""
+    c = zoh(p.m, p.b, p.k, dt)
+    x = v = z = u_prev = 0.0
+    out = []
+    for value in u.tolist():
+        z = hysteresis_update(z, value - u_prev, p.alpha * p.d, p.beta, p.gamma)
+        u_prev = value
+        out.append(x)
+        f = p.k * (p.d * value - z) + p.f_ext
+        x, v = c.p00 * x + c.p01 * v + c.g0 * f, c.p10 * x + c.p11 * v + c.g1 * f
+    return np.array(out)
+
+
+def voltages(n: int, seed: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.stack([paper_triangle(100.0, 1e-3)[:n], rng.uniform(-20.0, 120.0, n),
+                     np.repeat(rng.uniform(0.0, 100.0, n // 50 + 1), 50)[:n]], axis=1)
+
+
+@pytest.mark.parametrize('dt', [1e-4, 1e-3])
+def test_one_joint_equals_the_scalar_core(dt):
+    u = paper_triangle(90.0, dt, cycles=2)
+    want = scalar_trace(u, StageParams(), dt)
+    got = simulate(u, dt).displacement
+    stage = PiezoStage(dt=dt)
+    stepped = []
+    for value in u:
+        stage.apply(value)
+        stepped.append(stage.x[0])
+        stage.advance()
+    peak = np.max(np.abs(want))
+    assert np.max(np.abs(got - want)) <= 1e-13 * peak
+    assert np.max(np.abs(np.array(stepped) - want)) <= 1e-13 * peak
+
+
+def test_three_joints_equal_three_independent_references():
+    u = voltages(300)
+    res = simulate(u, 1e-3, JOINTS)
+    assert res.displacement.shape == (300, 3)
+    for j, p in enumerate(JOINTS):
+        ref = reference_held(u[:, j], 1e-3, p)
+        assert np.max(np.abs(res.displacement[:, j] - ref)) <= 1e-8 * np.max(np.abs(ref))
+        np.testing.assert_array_equal(res.displacement[:, j],
+                                      simulate(u[:, j], 1e-3, p).displacement)
+
+
+def test_per_step_over_joints_equals_the_trace():
+    u = voltages(400)
+    res = simulate(u, 1e-3, JOINTS)
+    stage = PiezoStage(JOINTS, 1e-3)
+    xs, zs = [], []
+    for row in u:
+        stage.apply(row)
+        xs.append(stage.x.copy())
+        zs.append(stage.z.copy())
+        stage.advance()
+    np.testing.assert_allclose(xs, res.displacement, rtol=0,
+                               atol=1e-13 * np.max(np.abs(res.displacement)))
+    np.testing.assert_allclose(zs, res.hysteresis, rtol=0,
+                               atol=1e-13 * np.max(np.abs(res.hysteresis)))
+
+
+@pytest.mark.parametrize('beta, gamma', [(0.0335, 0.0295), (0.03, 0.03), (0.02, -0.02),
+                                         (0.0, 0.0), (0.05, 0.0)])
+def test_vector_hysteresis_equals_the_scalar_update(beta, gamma):
+    """Both the exp form and the series fallback (a decay rate of 0), across zero crossings."""
+    rng = np.random.default_rng(11)
+    du = rng.normal(0.0, 25.0, size=(200, 4))
+    ad = np.array([3.4e-7, 1e-7, 5e-7, 0.0])
+    model = BoucWen(ad, [beta] * 4, [gamma] * 4)
+    z = np.array([0.0, -2e-6, 3e-6, 1e-6])
+    want = z.copy()
+    for step in du:
+        z = model.update(z, step)
+        want = np.array([hysteresis_update(want[j], step[j], ad[j], beta, gamma)
+                         for j in range(4)])
+        np.testing.assert_allclose(z, want, rtol=1e-12, atol=1e-24)
+    path = model.path(np.cumsum(du, axis=0), np.zeros(4), np.array([0.0, -2e-6, 3e-6, 1e-6]))
+    np.testing.assert_allclose(path[-1], want, rtol=1e-12, atol=1e-24)
+
+
+def test_a_held_joint_keeps_its_state_exactly():
+    stage = PiezoStage(JOINTS)
+    stage.apply([50.0, 60.0, 70.0])
+    before = stage.z.copy()
+    stage.apply([80.0, 60.0, 70.0])
+    assert stage.z[1:].tolist() == before[1:].tolist()
+
+
+def test_joint_parameters_name_the_joint_and_check_lengths():
+    values = {f: getattr(StageParams(), f) for f in ('m', 'b', 'k', 'd', 'alpha', 'beta',
+                                                      'gamma', 'f_ext')}
+    assert [p.alpha for p in joint_params(values | {'alpha': [0.3, 0.4]}, ['a', 'b'])] == [
+        0.3, 0.4]
+    with pytest.raises(ParameterError, match="joint 'b': m must be > 0"):
+        joint_params(values | {'m': [1.0, -1.0]}, ['a', 'b'])
+    with pytest.raises(ParameterError, match='alpha has 3 values for 2 joint'):
+        joint_params(values | {'alpha': [0.3, 0.4, 0.5]}, ['a', 'b'])
+    with pytest.raises(ParameterError, match='must be a number or 2 numbers'):
+        joint_params(values | {'k': True}, ['a', 'b'])
+
+
+def test_command_filter_refuses_whole_with_reasons_and_clamps_per_joint():
+    f = CommandFilter(['x', 'y', 'z'], [-10.0, 0.0, 0.0], [100.0, 50.0, 150.0])
+    assert f.per_joint([1.0, 2.0]).reason == "2 values for the 3 joints ['x', 'y', 'z']"
+    nan = f.per_joint([1.0, math.nan, 2.0])
+    assert nan.verdict is Verdict.REJECTED and "['y']" in nan.reason
+    assert 'unknown joint' in f.by_name(['x', 'q'], [1.0, 2.0]).reason
+    assert 'named twice' in f.by_name(['x', 'x'], [1.0, 2.0]).reason
+    clamped = f.per_joint([1e308, 60.0, -1e308])
+    assert clamped.verdict is Verdict.CLAMPED and clamped.voltage.tolist() == [100.0, 50.0, 0.0]
+    named = f.by_name(['z', 'x'], [200.0, 5.0])
+    assert named.voltage.tolist() == [150.0, 5.0] and named.joints.tolist() == [2, 0]
+    assert dict(f.counts) == {'wrong_length': 1, 'non_finite': 1, 'unknown_joint': 1,
+                              'duplicate_joint': 1, 'clamped': 2}
+    assert f.rejected == 4 and f.clamped == 2
+
+
+def test_replay_of_the_runner_s_timeline_gives_its_states():
+    runner = StageRunner(PiezoStage(JOINTS), 1_000_000)
+    runner.start(7_000_000_000)
+    rng = np.random.default_rng(2)
+    samples, states = [], []
+    for k in range(1, 200):
+        if k % 3:
+            runner.command(7_000_000_000 + k * 1_000_000 - int(rng.integers(1, 999_999)),
+                           rng.uniform(0.0, 120.0, 3))
+        if k == 120:
+            runner.reset()
+        if k % 7 == 0:
+            runner.command(7_000_000_000 + k * 1_000_000 - 1, [5.0], np.array([1]))
+        runner.advance_to(7_000_000_000 + k * 1_000_000 + 400_000)
+        samples.append(runner.t_ns)
+        states.append(runner.stage.x.copy())
+    events = runner.take_applied()
+    assert sum(e.rest for e in events) == 2  # start and reset
+    got = replay(JOINTS, events, np.array(samples)).displacement
+    np.testing.assert_allclose(got, states, rtol=0, atol=1e-13 * np.max(np.abs(states)))
+    with pytest.raises(ParameterError, match='no return to rest'):
+        replay(JOINTS, [e for e in events if not e.rest], np.array(samples))
