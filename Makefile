@@ -40,6 +40,10 @@ demo: venv
 			--out $(OUT)/triangle_$${a}V_1Hz || exit 1; \
 	done
 	$(BIN)/piezo_report $(foreach a,$(AMPLITUDES),$(OUT)/triangle_$(a)V_1Hz) --out $(OUT)
+	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \
+	$(BIN)/piezo_experiment --amplitude 100 --cycles 2 --joint-names x y z \
+		--alpha 0.30 0.38 0.46 --out $(OUT)/xyz_100V_1Hz
+	$(BIN)/piezo_report $(OUT)/xyz_100V_1Hz --out $(OUT)/xyz
 	@echo "make demo: bags, figures (PNG), results.md and results.csv are in $(OUT)"
 
 # benchmarks, not tests: tables printed and written under runs/bench (about 5 minutes)

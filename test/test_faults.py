@@ -77,9 +77,11 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
             pub = node.create_publisher(Float64, 'voltage', KEEP_ALL)
             g.wait_for(lambda: recorder_follows(node, ['/voltage', '/displacement'])
                        and len(diag) >= 3, timeout_s=30.0, what='stage and recorder')
-            rss_start, before = rss_kib(stage.pid), list(diag)
+            before = list(diag)
             n, batch, start = int(rate * seconds), 10, time.perf_counter()
             for i in range(0, n, batch):  # 10 commands every millisecond
+                if i == n // 4:  # the queues and histories (applied_commands: 10000) are full
+                    rss_start = rss_kib(stage.pid)
                 for j in range(i, i + batch):
                     pub.publish(Float64(data=50.0 + 40.0 * np.sin(j * 1e-3)))
                 g.executor.spin_once(timeout_sec=0)
@@ -100,7 +102,7 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
         return min(m['clock_s'] - m['model_time_s'] for m in messages)
     assert abs(behind(after) - behind(before)) <= 1e-3
     assert after[-1]['rejected_commands'] == 0 and after[-1]['ticks'] > before[-1]['ticks']
-    assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the flood
+    assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the rest of the flood
     recorded = counts(bag)
     assert recorded['/voltage'] == n  # nothing lost by the recorder
     assert {'/displacement', '/joint_states', '/applied_commands', '/diagnostics'} <= set(recorded)

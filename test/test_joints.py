@@ -109,8 +109,7 @@ def test_a_held_joint_keeps_its_state_exactly():
 
 
 def test_joint_parameters_name_the_joint_and_check_lengths():
-    values = {f: getattr(StageParams(), f) for f in ('m', 'b', 'k', 'd', 'alpha', 'beta',
-                                                      'gamma', 'f_ext')}
+    values = StageParams().as_dict()
     assert [p.alpha for p in joint_params(values | {'alpha': [0.3, 0.4]}, ['a', 'b'])] == [
         0.3, 0.4]
     with pytest.raises(ParameterError, match="joint 'b': m must be > 0"):

@@ -46,7 +46,7 @@ def recorder(g, bag: Path, **params) -> RecorderNode:
 
 def test_records_stage_and_waveform_with_provenance(tmp_path):
     bag = tmp_path / 'run'
-    topics = ['voltage', 'applied_voltage', 'displacement', 'hysteresis', 'waveform_done',
+    topics = ['voltage', 'joint_states', 'applied_commands', 'displacement', 'waveform_done',
               '/parameter_events']
     with graph() as g:
         rate = [Parameter('rate_hz', value=200.0)]
@@ -55,8 +55,8 @@ def test_records_stage_and_waveform_with_provenance(tmp_path):
             Parameter('autostart', value=False), Parameter('cycles', value=1),
             Parameter('frequency_hz', value=2.0)]))
         rec = recorder(g, bag, topics=topics)
-        g.wait_for(lambda: rec.recording >= {'/voltage', '/displacement', '/hysteresis',
-                                             '/applied_voltage', '/parameter_events'},
+        g.wait_for(lambda: rec.recording >= {'/voltage', '/displacement', '/joint_states',
+                                             '/applied_commands', '/parameter_events'},
                    what='recorder subscriptions')
         g.wait_for(lambda: rec.provenance == {'piezo_stage', 'piezo_waveform'},
                    what='provenance records')

@@ -326,7 +326,8 @@ def test_per_joint_parameters_set_checked_as_a_whole_naming_the_joint():
         assert ok.successful
         assert [p.alpha for p in stage.runner.stage.params] == ALPHAS
         for change, reason in (({'alpha': [0.3, 0.4]}, 'alpha has 2 values for 3 joint(s)'),
-                               ({'beta': [0.04, 0.04, 0.001]}, "joint 'z': beta must be >= |gamma|"),
+                               ({'beta': [0.04, 0.04, 0.001]},
+                                "joint 'z': beta must be >= |gamma|"),
                                ({'voltage_max': [100.0, -50.0, 100.0]},
                                 'voltage_min must be < voltage_max'),
                                ({'m': 'heavy'}, 'm must be a number or 3 numbers')):

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -96,7 +97,7 @@ def test_stage_and_waveform_on_two_hosts_match_the_offline_model(hosts, tmp_path
                    '--ros-args', '-p', 'amplitude:=100.0', '-p', 'frequency_hz:=1.0',
                    '-p', 'cycles:=1', '-p', 'autostart:=false', '-p', 'exit_when_done:=true')
     try:
-        wait(lambda: {'/voltage', '/displacement', '/applied_voltage'} <= topics_in(bag), 60.0,
+        wait(lambda: {'/voltage', '/joint_states', '/applied_commands'} <= topics_in(bag), 60.0,
              'the recorder on host A to follow the waveform on host B')
         starter = on_host(host_b, tmp_path / 'start.log', '-c', START)
         assert starter.wait(timeout=60) == 0, (tmp_path / 'start.log').read_text()
@@ -112,13 +113,11 @@ def test_stage_and_waveform_on_two_hosts_match_the_offline_model(hosts, tmp_path
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 proc.kill()
-    row = analyse(load_experiment(bag))  # parameters of both nodes came over the veth too
+    e = load_experiment(bag)  # parameters of both nodes came over the veth too
+    row = analyse(e)
     peak = row.offline.peak_displacement_m
-    # the settled displacement depends on the voltage path only: 1 % of the peak. The peak and
-    # the loop width also depend on when the samples came: a waveform or stage held up for
-    # h ms on a ramp lets the stage catch up on its lag (14 ms time constant, about 0.13 um
-    # per ms at 1 Hz), which a busy 2-core host does: 3 % of the peak, the lag itself
-    assert abs(row.node.residual_displacement_m
-               - row.offline.residual_displacement_m) <= 0.01 * peak
-    for field in ('peak_displacement_m', 'loop_width_m'):
-        assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 0.03 * peak, field
+    assert 80e-6 < peak < 85e-6
+    # the recording is the exact replay of the input timeline the stage saw
+    assert np.max(np.abs(e.recorded.displacement - e.offline.displacement)) <= 1e-12 * peak
+    for field in ('peak_displacement_m', 'residual_displacement_m', 'loop_width_m'):
+        assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 1e-12 * peak

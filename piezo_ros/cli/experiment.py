@@ -32,14 +32,14 @@ class ExperimentRun:
     """Starts recorder, stage and waveform, plays the waveform, closes the bag."""
 
     def __init__(self, out: Path, amplitude: float, frequency_hz: float, cycles: int,
-                 rate_hz: float, log_dir: Path) -> None:
+                 rate_hz: float, log_dir: Path, stage_params: tuple[str, ...] = ()) -> None:
         if out.exists():
             raise ExperimentError(f'{out} exists already, not overwriting')
         self.out, self.log_dir = out, log_dir
         self.nodes = {
             'recorder': ['piezo_ros.nodes.recorder', '-p', f'output:={out}',
                          '-p', f'topics:=[{",".join(TOPICS)}]'],
-            'stage': ['piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}'],
+            'stage': ['piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}', *stage_params],
             'waveform': ['piezo_ros.nodes.waveform', '-p', 'shape:=triangle',
                          '-p', f'amplitude:={float(amplitude)}',
                          '-p', f'frequency_hz:={float(frequency_hz)}', '-p', f'cycles:={cycles}',
@@ -146,10 +146,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--rate-hz', type=float, default=1000.0, help='stage and waveform rate')
     parser.add_argument('--out', type=Path, required=True, help='bag directory to create')
     parser.add_argument('--log-dir', type=Path, help='node logs (default: OUT/../logs)')
+    parser.add_argument('--joint-names', nargs='+', metavar='NAME',
+                        help='joints of the stage, all driven by the same voltage')
+    parser.add_argument('--alpha', nargs='+', type=float, help='alpha of each joint')
     args = parser.parse_args(argv)
+    stage: list[str] = []
+    if args.joint_names:  # quoted, so that y or no stay strings (ROS parameters are YAML)
+        stage += ['-p', 'joint_names:=[' + ', '.join(f"'{n}'" for n in args.joint_names) + ']']
+    if args.alpha:
+        stage += ['-p', 'alpha:=[' + ', '.join(repr(a) for a in args.alpha) + ']']
     try:
         bag = ExperimentRun(args.out, args.amplitude, args.frequency_hz, args.cycles,
-                            args.rate_hz, args.log_dir or args.out.parent / 'logs').run()
+                            args.rate_hz, args.log_dir or args.out.parent / 'logs',
+                            tuple(stage)).run()
     except ExperimentError as exc:
         print(f'piezo_experiment: {exc}', file=sys.stderr)
         return 1

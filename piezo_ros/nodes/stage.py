@@ -16,7 +16,7 @@ from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
-from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
+from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
                                          StageParams, joint_params, per_joint, validate_rate,
                                          validate_joint_names)
 from piezo_ros.core.model.runner import Applied, StageRunner
@@ -60,9 +60,12 @@ READ_ONLY = (
         description='executor of the process: events (rclpy EventsExecutor) or single',
         read_only=True)),
 )
+# commands queued while the executor is held up (a 10 kHz flood meeting a 100 ms host
+# stall): each is applied, none dropped by the reader's history
+COMMAND_DEPTH = 1000
 # every applied command, and late joiners (a recorder) still get the start: the replay
 # of a recording begins at a return to rest
-APPLIED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+APPLIED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -110,11 +113,11 @@ class PiezoStageNode(Node):
         self._state_msg = JointState(name=self._joints)
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self._subs = [
-            self.create_subscription(Float64, names.VOLTAGE, self._on_voltage, 10),
+            self.create_subscription(Float64, names.VOLTAGE, self._on_voltage, COMMAND_DEPTH),
             self.create_subscription(Float64MultiArray, names.VOLTAGE_COMMANDS,
-                                     self._on_voltage_commands, 10),
+                                     self._on_voltage_commands, COMMAND_DEPTH),
             self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_joint_commands,
-                                     10)]
+                                     COMMAND_DEPTH)]
         self.create_service(Trigger, names.RESET, self._on_reset)
         guard(self, [name for name, _, _ in PARAMETERS], lambda v: _check(v, self._joints))
         self.add_post_set_parameters_callback(self._on_parameters_set)

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from piezo_ros.core.analysis.metrics import Trace, one_cycle  # noqa: E402
 
 UM = 1e6
+REPLAY = 'replay of applied_commands'
 
 
 def _save(fig, path: Path) -> Path:
@@ -28,7 +29,7 @@ def time_figure(name: str, node: Trace, offline: Trace, path: Path) -> Path:
     ax_u.set_title(f'{name}: (a) input, (b) output')
     ax_u.legend(loc='upper right')
     ax_x.plot(node.time, node.displacement * UM, color='tab:red', label='node (recorded)')
-    ax_x.plot(offline.time, offline.displacement * UM, 'k--', lw=1, label='replay of applied_commands')
+    ax_x.plot(offline.time, offline.displacement * UM, 'k--', lw=1, label=REPLAY)
     ax_x.set_xlabel('time [s]')
     ax_x.set_ylabel('displacement [µm]')
     ax_x.legend(loc='upper right')
@@ -39,7 +40,7 @@ def loop_figure(name: str, node: Trace, offline: Trace, path: Path) -> Path:
     """Displacement against voltage: the hysteresis loop (Figs 4, 6)."""
     fig, ax = plt.subplots(figsize=(6.0, 4.8))
     ax.plot(node.voltage, node.displacement * UM, color='tab:red', label='node (recorded)')
-    ax.plot(offline.voltage, offline.displacement * UM, 'k--', lw=1, label='replay of applied_commands')
+    ax.plot(offline.voltage, offline.displacement * UM, 'k--', lw=1, label=REPLAY)
     ax.set_xlabel('voltage [V]')
     ax.set_ylabel('displacement [µm]')
     ax.set_title(f'{name}: hysteresis loop')

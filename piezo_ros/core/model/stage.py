@@ -110,7 +110,8 @@ class PiezoStage:
             if hasattr(self, '_params') and len(joints) != self.joints:
                 raise ParameterError(f'{len(joints)} joint(s) given for a stage of {self.joints}')
             self._params = joints
-            a = {f: np.array([getattr(p, f) for p in joints]) for f in ('m', 'b', 'k', 'd', 'f_ext')}
+            a = {f: np.array([getattr(p, f) for p in joints])
+                 for f in ('m', 'b', 'k', 'd', 'f_ext')}
             self._kd, self._k, self._f = a['k'] * a['d'], a['k'], a['f_ext']
             self._zohs = JointZoh(a['m'], a['b'], a['k'])
             self._hysteresis = bouc_wen(joints)
