@@ -25,7 +25,8 @@ def stage_command() -> list[str]:
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_process_settles_to_the_static_gain_and_stops_cleanly(sig):
-    proc = subprocess.Popen(stage_command(), cwd=REPO, stdout=subprocess.PIPE,
+    outputs = ['--ros-args', '-p', 'outputs:=[displacement, hysteresis, applied_voltage]']
+    proc = subprocess.Popen(stage_command() + outputs, cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
     try:
         with graph() as g:
