@@ -62,6 +62,22 @@ def counts(bag: Path) -> dict[str, int]:
             for t in meta['topics_with_message_count']}
 
 
+def publish_held_back(g, pub, msg, timeout_s: float = 10.0) -> None:
+    """Publish on a KEEP_ALL writer, waiting while its history is full of messages the
+    readers have not acknowledged (Fast-DDS refuses the write after its blocking time):
+    back-pressure, not loss, so the message is sent again until it goes."""
+    from rclpy._rclpy_pybind11 import RCLError
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            pub.publish(msg)
+            return
+        except RCLError:
+            if time.monotonic() > deadline:
+                raise
+            g.executor.spin_once(timeout_sec=0.001)
+
+
 def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     bag, rate, seconds = tmp_path / 'flood', 10_000.0, 10.0
     stage = node_process('stage', log=tmp_path / 'stage.log')
@@ -83,7 +99,7 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
                 if i == n // 4:  # the queues and histories (applied_commands: 10000) are full
                     rss_start = rss_kib(stage.pid)
                 for j in range(i, i + batch):
-                    pub.publish(Float64(data=50.0 + 40.0 * np.sin(j * 1e-3)))
+                    publish_held_back(g, pub, Float64(data=50.0 + 40.0 * np.sin(j * 1e-3)))
                 g.executor.spin_once(timeout_sec=0)
                 time.sleep(max(0.0, start + (i + batch) / rate - time.perf_counter()))
             assert pub.wait_for_all_acked()
