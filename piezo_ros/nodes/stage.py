@@ -17,9 +17,9 @@ from std_srvs.srv import Trigger
 from piezo_ros.core import names
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
-                                         StageParams, joint_params, per_joint, validate_rate,
-                                         validate_joint_names)
-from piezo_ros.core.model.runner import Applied, StageRunner
+                                         StageParams, joint_limits, joint_params,
+                                         validate_joint_names, validate_rate)
+from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.core.model.stage import PiezoStage
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare, describe, guard
@@ -71,12 +71,10 @@ APPLIED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
 
 
 def _check(values: dict[str, Any], joint_names: list[str]):
-    """Validate a full parameter set; raises ParameterError with the reason."""
-    params = joint_params(values, joint_names)
-    n = len(joint_names)
-    low, high = (per_joint(k, values[k], n) for k in ('voltage_min', 'voltage_max'))
-    limits = CommandFilter(joint_names, low, high)  # validates each joint's range
-    return params, validate_rate(values['rate_hz']), limits
+    """Validate a full parameter set: (per-joint params, rate, (voltage_min, voltage_max));
+    raises ParameterError with the reason."""
+    return (joint_params(values, joint_names), validate_rate(values['rate_hz']),
+            joint_limits(values, len(joint_names)))
 
 
 def _doubles(values: np.ndarray) -> array:
@@ -101,7 +99,8 @@ class PiezoStageNode(Node):
         if unknown:
             raise ParameterError(f'outputs: unknown {sorted(unknown)}; choose from {OUTPUTS}')
         declare(self, [REALTIME])
-        params, rate_hz, self._filter = _check(declare(self, PARAMETERS), self._joints)
+        params, rate_hz, limits = _check(declare(self, PARAMETERS), self._joints)
+        self._filter = CommandFilter(self._joints, *limits)
         self._runner = StageRunner(PiezoStage(params), _period_ns(rate_hz))
         out = set(fixed['outputs'])
         self._pub_states = self._publisher(out, JointState, names.JOINT_STATES, 10)
@@ -110,7 +109,10 @@ class PiezoStageNode(Node):
             (self._publisher(out, Float64, names.DISPLACEMENT, 10), 'x'),
             (self._publisher(out, Float64, names.HYSTERESIS, 10), 'z'),
             (self._publisher(out, Float64, names.APPLIED_VOLTAGE, 10), 'u')) if p is not None]
+        # built once: assigning the names checks each string, so only stamps and arrays change
         self._state_msg = JointState(name=self._joints)
+        self._applied_msg = JointState(name=self._joints)
+        self._no_values, self._zeros = array('d'), _doubles(np.zeros(len(self._joints)))
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self._subs = [
             self.create_subscription(Float64, names.VOLTAGE, self._on_voltage, COMMAND_DEPTH),
@@ -171,8 +173,14 @@ class PiezoStageNode(Node):
         applied = self._runner.take_applied()
         if self._pub_applied is None:
             return
+        msg = self._applied_msg
         for event in applied:
-            self._pub_applied.publish(applied_message(self._joints, event))
+            # effort: the voltages from the stamp on; a return to rest also carries the state
+            # set then (zero), which marks it on the timeline
+            _stamp(msg, event.t_ns)
+            msg.effort = _doubles(event.voltage)
+            msg.position = msg.velocity = self._zeros if event.rest else self._no_values
+            self._pub_applied.publish(msg)
 
     def _on_voltage(self, msg: Float64) -> None:
         now = self.get_clock().now().nanoseconds
@@ -210,8 +218,8 @@ class PiezoStageNode(Node):
         changed = {p.name for p in parameters}
         values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
         params, rate_hz, limits = _check(values, self._joints)
-        self._filter.set_limits(limits.voltage_min, limits.voltage_max)
-        self._runner.reconfigure(params, limits.voltage_min, limits.voltage_max)
+        self._filter.set_limits(*limits)
+        self._runner.reconfigure(params, self._filter.voltage_min, self._filter.voltage_max)
         if 'rate_hz' in changed and _period_ns(rate_hz) != self._runner.period_ns:
             self._runner.set_period(_period_ns(rate_hz), self.get_clock().now().nanoseconds)
             self.destroy_timer(self._timer)
@@ -239,17 +247,6 @@ class PiezoStageNode(Node):
         array_msg = DiagnosticArray(status=[status])
         array_msg.header.stamp = self.get_clock().now().to_msg()
         self._pub_diag.publish(array_msg)
-
-
-def applied_message(joint_names: list[str], event: Applied) -> JointState:
-    """An applied_commands message: effort = the voltages applied at the stamp; a return to
-    rest also carries position and velocity (the state set then, zero)."""
-    msg = JointState(name=joint_names, effort=_doubles(event.voltage))
-    _stamp(msg, event.t_ns)
-    if event.rest:
-        zeros = _doubles(np.zeros(len(joint_names)))
-        msg.position, msg.velocity = zeros, zeros
-    return msg
 
 
 def _period_ns(rate_hz: float) -> int:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezo_ros.core.model.params import validate_voltage_range
+from piezo_ros.core.model.params import joint_limits
 
 
 class Verdict(enum.Enum):
@@ -63,12 +63,9 @@ class CommandFilter:
         Raises:
             ParameterError: If a joint's range is invalid.
         """
-        n = len(self.joint_names)
-        low = np.broadcast_to(np.asarray(voltage_min, float), (n,))
-        high = np.broadcast_to(np.asarray(voltage_max, float), (n,))
-        for lo, hi in zip(low.tolist(), high.tolist()):
-            validate_voltage_range(lo, hi)
-        self.voltage_min, self.voltage_max = low.copy(), high.copy()
+        low, high = joint_limits({'voltage_min': voltage_min, 'voltage_max': voltage_max},
+                                 len(self.joint_names))
+        self.voltage_min, self.voltage_max = np.array(low), np.array(high)
 
     def every_joint(self, value: float) -> Filtered:
         """One voltage for all joints."""

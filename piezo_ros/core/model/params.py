@@ -146,6 +146,18 @@ def joint_params(values: dict[str, Any], joint_names: list[str]) -> tuple[StageP
     return tuple(joints)
 
 
+def joint_limits(values: dict[str, Any], joints: int) -> tuple[list[float], list[float]]:
+    """voltage_min and voltage_max of each joint, from numbers or per-joint lists.
+
+    Raises:
+        ParameterError: If a joint's range is invalid.
+    """
+    low, high = (per_joint(k, values[k], joints) for k in ('voltage_min', 'voltage_max'))
+    for lo, hi in zip(low, high):
+        validate_voltage_range(lo, hi)
+    return low, high
+
+
 def validate_joint_names(names: Any) -> list[str]:
     """Check joint names: one or more distinct, non-empty strings.
 

@@ -100,8 +100,9 @@ class PiezoStage:
             np.broadcast_to(np.asarray(getattr(state, f), float), (n,)).copy() for f in 'xvzu')
 
     def reset(self) -> None:
-        """Return to rest: x = v = z = 0 and u = 0 on every joint."""
+        """Return to rest: x = v = 0, u = 0 and the hysteresis's rest state on every joint."""
         self.set_state(StageState.rest(self.joints))
+        self.z = self._hysteresis.rest()
 
     def configure(self, params: Joints | None = None, dt: float | None = None) -> None:
         """Change parameters (as many joints as before) and/or step length, keeping the state."""
