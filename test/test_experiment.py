@@ -8,14 +8,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from piezo_ros.core import StageParams, replay
 from piezo_ros.core.analysis.experiment import load_experiment, timeline
-from piezo_ros.core.bag import read_joint_states
-from piezo_ros.core.model.runner import Applied
 from piezo_ros.core.analysis.report import analyse
+from piezo_ros.core.bag import BagWriter, bag_files, read_joint_states
+from piezo_ros.core.model.runner import Applied
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def read_log_times(bag: Path, topic: str) -> np.ndarray:
+    with open(bag_files(bag)[0], 'rb') as stream:
+        return np.array([m.log_time for _s, _c, m in make_reader(stream).iter_messages(
+            topics=[topic], log_time_order=False)])
 
 
 @pytest.fixture(scope='module')
@@ -91,3 +98,40 @@ def test_report_of_a_bag_without_provenance_says_so(tmp_path):
                            '--out', str(tmp_path / 'r')], cwd=REPO, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 1 and 'has no parameters of piezo_stage' in proc.stderr
+
+
+def test_a_recorder_stall_changes_no_number(one_cycle_bag, tmp_path):
+    """What a stalled recorder does to a bag: messages received in bursts, topic after topic,
+    with log times bunched and out of step with the samples. Pairing by log time mixed ticks
+    then; with x and u in one stamped message and the timeline in applied_commands, every
+    number is the same."""
+    stalled = tmp_path / 'stalled'
+    with BagWriter(stalled) as out, open(bag_files(one_cycle_bag)[0], 'rb') as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        for channel in summary.channels.values():
+            schema = summary.schemas[channel.schema_id]
+            out.add_topic(channel.topic, schema.name, schema.data.decode(),
+                          channel.metadata.get('offered_qos_profiles', ''),
+                          channel.metadata.get('topic_type_hash', ''))
+        for record in reader.iter_metadata():
+            out.add_metadata(record.name, record.metadata)
+        skew = {'/joint_states': 0, '/applied_commands': 29_000_000}
+        for _schema, channel, message in reader.iter_messages():
+            window_end = message.log_time - message.log_time % 30_000_000 + 30_000_000
+            out.write(channel.topic, message.data, window_end + skew.get(channel.topic, 5))
+    states = read_joint_states(stalled, 'joint_states')
+    applied = read_joint_states(stalled, 'applied_commands')
+    log = {t: read_log_times(stalled, t) for t in ('/joint_states', '/applied_commands')}
+    # the stall did reorder: some commands are logged after samples taken later than them
+    first_after = np.searchsorted(states.stamps_ns, applied.stamps_ns)
+    inside = first_after < states.stamps_ns.size
+    assert np.any(log['/applied_commands'][inside]
+                  > log['/joint_states'][first_after[inside]])
+    original, after = load_experiment(one_cycle_bag), load_experiment(stalled)
+    for trace in ('recorded', 'offline'):
+        for field in ('time', 'voltage', 'displacement', 'settled'):
+            np.testing.assert_array_equal(getattr(getattr(after, trace), field),
+                                          getattr(getattr(original, trace), field))
+    a, b = analyse(after), analyse(original)
+    assert (a.node, a.offline) == (b.node, b.offline)
