@@ -110,8 +110,9 @@ class BoucWen:
         self._fast = bool(np.all(self._c_towards > 0.0) and np.all(self._c_away > 0.0)
                           and np.all(np.isfinite(self._y_inf_towards))
                           and np.all(np.isfinite(self._y_inf_away)))
-        # towards the zero instead of away from it: the differences to add
-        self._dc = self._c_towards - self._c_away
+        # towards the zero instead of away from it: what to add to the decay rate
+        self._minus_c_away = -self._c_away
+        self._minus_dc = self._c_away - self._c_towards
         self._beta, self._gamma = beta, gamma
 
     def rest(self) -> np.ndarray:
@@ -131,18 +132,19 @@ class BoucWen:
         return self._update_series(state, du)
 
     def _update_fast(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
-        s = 1.0 - 2.0 * (du < 0.0)
-        w = np.abs(du)
+        s = np.copysign(1.0, du)  # w = 0 leaves y = s z, and s * y = z, exactly
         y = s * z
         towards = y < 0.0
-        c = self._c_away + towards * self._dc
-        y_new = y - (self._y_inf_away + towards * self._dy_inf - y) * np.expm1(-c * w)
+        minus_c = self._minus_c_away + towards * self._minus_dc
+        y_new = y - (self._y_inf_away + towards * self._dy_inf - y) * np.expm1(
+            minus_c * np.abs(du))
         crossed = towards & (y_new > 0.0)
         if crossed.any():  # on from z = 0 at the other rate, after the travel to get there
-            ct, ca, y_inf_t, y_inf_a = (np.broadcast_to(a, y.shape)[crossed] for a in (
-                self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away))
-            w_cross = np.log1p(-y[crossed] / y_inf_t) / ct
-            y_new[crossed] = -y_inf_a * np.expm1(-ca * (w[crossed] - w_cross))
+            i = np.flatnonzero(crossed)
+            ct, ca, y_inf_t, y_inf_a, w = (np.broadcast_to(a, y.shape).flat[i] for a in (
+                self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away, du))
+            w_cross = np.log1p(-y.flat[i] / y_inf_t) / ct
+            y_new.flat[i] = -y_inf_a * np.expm1(-ca * (np.abs(w) - w_cross))
         return s * y_new
 
     def _update_series(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:

@@ -114,6 +114,7 @@ class PiezoStage:
             a = {f: np.array([getattr(p, f) for p in joints])
                  for f in ('m', 'b', 'k', 'd', 'f_ext')}
             self._kd, self._k, self._f = a['k'] * a['d'], a['k'], a['f_ext']
+            self._has_f = bool(np.any(self._f))
             self._zohs = JointZoh(a['m'], a['b'], a['k'])
             self._hysteresis = bouc_wen(joints)
         self._dt = self._dt if dt is None else _check_dt(dt)
@@ -121,7 +122,9 @@ class PiezoStage:
 
     def apply(self, u: ArrayLike) -> None:
         """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
-        u = np.broadcast_to(np.asarray(u, float), self.u.shape)
+        u = np.asarray(u, float)
+        if u.shape != self.u.shape:
+            u = np.broadcast_to(u, self.u.shape)
         self.z = self._hysteresis.update(self.z, u - self.u)
         self.u = u.copy()
 
@@ -138,7 +141,9 @@ class PiezoStage:
             self._advance(self._zohs.at(duration_s))
 
     def _advance(self, c: Zoh) -> None:
-        f = self._kd * self.u - self._k * self._hysteresis.output(self.z) + self._f
+        f = self._kd * self.u - self._k * self._hysteresis.output(self.z)
+        if self._has_f:
+            f += self._f
         self.x, self.v = (c.p00 * self.x + c.p01 * self.v + c.g0 * f,
                           c.p10 * self.x + c.p11 * self.v + c.g1 * f)
 
