@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import shutil
 import struct
+import subprocess
+import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +17,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
 from rclpy.serialization import serialize_message
 
-from piezo_ros.core.bag import (BackgroundWriter, BagError, BagWriter, message_definition,
-                                read_topic, recover_bag)
+from piezo_ros.core.bag import (BackgroundWriter, BagError, BagWriter, bag_files,
+                                message_definition, read_topic, recover_bag)
 from piezo_ros.core.bag.metadata import qos_yaml
 
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
@@ -144,7 +147,7 @@ def test_killed_writer_leaves_recoverable_chunks(tmp_path):
     w.close()
     meta = yaml.safe_load((snapshot / 'metadata.yaml').read_text())
     assert meta['rosbag2_bagfile_information']['message_count'] == 300
-    counts = recover_bag(snapshot, tmp_path / 'recovered')
+    counts = recover_bag(snapshot, tmp_path / 'recovered').counts
     assert counts == {'/voltage': 300}
     values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/voltage']]
     assert values == list(range(300))
@@ -163,7 +166,7 @@ def test_recovery_of_a_file_cut_anywhere_in_its_last_record(tmp_path, cut):
     with open(bag / 'cut_0.mcap', 'rb') as f:
         last_chunk = max(c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes)
     (bag / 'cut_0.mcap').write_bytes(data[:last_chunk + cut])  # cut inside the last chunk
-    counts = recover_bag(bag, tmp_path / 'recovered')
+    counts = recover_bag(bag, tmp_path / 'recovered').counts
     values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/voltage']]
     assert values == [float(i) for i in range(counts['/voltage'])] and len(values) > 300
 
@@ -223,3 +226,73 @@ def test_background_writer_stops_at_the_first_error_and_keeps_what_came_before(t
     assert isinstance(bag.error, BagError) and 'was not added' in str(bag.error)
     values = [m.data for _, m in rosbags_messages(tmp_path / 'error')['/voltage']]
     assert values == list(range(100))
+
+
+def recover_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'piezo_ros.cli.bag_recover', *map(str, args)],
+                          capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize('source', ['missing', 'not_mcap', 'empty_dir', 'empty_file'])
+def test_recover_refuses_a_source_with_nothing_to_recover_and_creates_nothing(tmp_path, source):
+    src = tmp_path / source
+    if source == 'not_mcap':
+        src.write_text('timestamp,voltage\n0,1\n')
+    elif source == 'empty_dir':
+        src.mkdir()
+    elif source == 'empty_file':
+        src.write_bytes(b'')
+    proc = recover_cli(src, tmp_path / 'out')
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert proc.stderr.count('\n') == 1 and str(src) in proc.stderr
+    assert 'Traceback' not in proc.stderr
+    assert not (tmp_path / 'out').exists()
+
+
+def chunked_bag(path: Path, compression: str) -> list[int]:
+    """400 numbers in chunks of about 20 messages; returns the chunks' start offsets."""
+    with BagWriter(path, chunk_size_bytes=600, compression=compression) as w:
+        w.add_topic('/voltage', FLOAT64, message_definition(FLOAT64))
+        write_numbers(w, '/voltage', [1234.0 + i for i in range(400)])
+    with open(path / f'{path.name}_0.mcap', 'rb') as f:
+        return sorted(c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes)
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_a_flipped_byte_is_caught_by_crc_and_recovery_skips_only_that_chunk(tmp_path,
+                                                                            compression):
+    bag = tmp_path / 'flip'
+    chunks = chunked_bag(bag, compression)
+    file = bag / 'flip_0.mcap'
+    data = bytearray(file.read_bytes())
+    data[chunks[5] + 120] ^= 0x40  # inside the sixth chunk's records
+    file.write_bytes(bytes(data))
+    with pytest.raises(BagError, match='run piezo_bag_recover'):
+        read_topic(bag, 'voltage')  # never a silently wrong value
+    proc = recover_cli(bag, tmp_path / 'recovered')
+    assert proc.returncode == 0, proc.stderr
+    assert 'damaged chunk(s) skipped' in proc.stdout and 'left out' in proc.stderr
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/voltage']]
+    assert 300 < len(values) < 400
+    assert set(values) <= {1234.0 + i for i in range(400)}  # only true values
+    assert values == sorted(values)
+
+
+@pytest.mark.parametrize('damage', ['garbage', 'scalar', 'missing', 'outside'])
+def test_damaged_metadata_does_not_block_recovery(tmp_path, damage):
+    bag = tmp_path / 'meta'
+    chunked_bag(bag, 'zstd')
+    meta = bag / 'metadata.yaml'
+    if damage == 'garbage':
+        meta.write_bytes(b'\x00\xff{[: not yaml')
+    elif damage == 'scalar':
+        meta.write_text('42\n')
+    elif damage == 'missing':
+        meta.unlink()
+    else:
+        info = yaml.safe_load(meta.read_text())
+        info['rosbag2_bagfile_information']['relative_file_paths'] = ['../../etc/passwd']
+        meta.write_text(yaml.safe_dump(info))
+        with pytest.raises(BagError, match='outside'):
+            bag_files(bag)
+    assert recover_bag(bag, tmp_path / 'recovered').counts == {'/voltage': 400}

@@ -135,3 +135,22 @@ def test_a_recorder_stall_changes_no_number(one_cycle_bag, tmp_path):
                                           getattr(getattr(original, trace), field))
     a, b = analyse(after), analyse(original)
     assert (a.node, a.offline) == (b.node, b.offline)
+
+
+def test_report_of_a_killed_bag_says_to_recover_it(one_cycle_bag, tmp_path):
+    killed = tmp_path / 'killed'
+    killed.mkdir()
+    data = (one_cycle_bag / f'{one_cycle_bag.name}_0.mcap').read_bytes()
+    (killed / 'killed_0.mcap').write_bytes(data[:len(data) * 2 // 3])  # no summary, cut chunk
+    proc = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.report', str(killed), '--out',
+                           str(tmp_path / 'report')], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 1 and 'Traceback' not in proc.stderr
+    assert 'run piezo_bag_recover' in proc.stderr, proc.stderr
+    recovered = tmp_path / 'recovered'
+    subprocess.run([sys.executable, '-m', 'piezo_ros.cli.bag_recover', str(killed),
+                    str(recovered)], check=True, capture_output=True)
+    kept = load_experiment(recovered)  # what was kept is a bag the analysis reads
+    assert 0.3 < kept.recorded.time[-1] < 1.0
+    peak = np.max(kept.recorded.displacement)
+    assert np.max(np.abs(kept.recorded.displacement - kept.offline.displacement)) <= 1e-12 * peak

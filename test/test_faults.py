@@ -219,7 +219,7 @@ def test_full_disk_gives_a_clear_error_and_a_readable_bag(tmp_path):
         end(recorder)
     text = log.read_text()
     assert 'failed' in text and ('File too large' in text or 'No space' in text), text[-2000:]
-    recovered = recover_bag(bag, tmp_path / 'recovered')
+    recovered = recover_bag(bag, tmp_path / 'recovered').counts
     values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/numbers']]
     assert recovered['/numbers'] == len(values) > 0  # the chunks written before the error
     # a readable prefix, in order (the flat-out publisher itself may drop samples)

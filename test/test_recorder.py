@@ -211,7 +211,7 @@ def test_sigkill_leaves_readable_chunks_and_recovers(tmp_path):
         finally:
             rec.kill_if_running()
     assert rec.proc.returncode == -signal.SIGKILL
-    counts = recover_bag(bag, tmp_path / 'recovered')
+    counts = recover_bag(bag, tmp_path / 'recovered').counts
     assert 1000 <= counts['/flood'] <= 1050
     cli = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.bag_recover', str(bag),
                           str(tmp_path / 'again')], capture_output=True, text=True, cwd=REPO)

@@ -15,13 +15,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--compression', default='zstd', choices=['zstd', 'lz4', 'none'])
     args = parser.parse_args(argv)
     try:
-        counts = recover_bag(args.src, args.dst, args.compression)
-    except BagError as exc:
+        result = recover_bag(args.src, args.dst, args.compression)
+    except BagError as exc:  # nothing was created
         print(f'piezo_bag_recover: {exc}', file=sys.stderr)
-        return 1
-    for topic, n in sorted(counts.items()):
+        return 2
+    for line in result.skipped + result.cut:
+        print(f'piezo_bag_recover: left out: {line}', file=sys.stderr)
+    for topic, n in sorted(result.counts.items()):
         print(f'{topic}: {n} messages')
-    print(f'recovered into {args.dst}')
+    print(f'recovered {sum(result.counts.values())} messages into {args.dst}'
+          + (f'; {len(result.skipped)} damaged chunk(s) skipped' if result.skipped else ''))
     return 0
 
 

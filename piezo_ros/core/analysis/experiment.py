@@ -44,14 +44,22 @@ def settled(p: StageParams, u: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def provenance(bag: str | Path) -> dict[str, dict]:
-    """Parameters of the recorded nodes, from the bag's 'parameters:<node>' metadata records."""
+    """Parameters of the recorded nodes, from the bag's 'parameters:<node>' metadata records.
+
+    Raises:
+        BagError: If a file cannot be read (a killed recording: recover it first).
+    """
     out: dict[str, dict] = {}
     for path in bag_files(bag):
-        with open(path, 'rb') as stream:
-            for record in make_reader(stream).iter_metadata():
-                if record.name.startswith('parameters:'):
-                    out[record.name.split(':', 1)[1]] = {
-                        k: json.loads(v) for k, v in record.metadata.items()}
+        try:
+            with open(path, 'rb') as stream:
+                for record in make_reader(stream, validate_crcs=True).iter_metadata():
+                    if record.name.startswith('parameters:'):
+                        out[record.name.split(':', 1)[1]] = {
+                            k: json.loads(v) for k, v in record.metadata.items()}
+        except Exception as exc:  # a killed recording's last file has no summary
+            raise BagError(f'{path} cannot be read ({type(exc).__name__}: {exc}); run '
+                           f'piezo_bag_recover {bag} <new bag> and use that') from exc
         if out:
             break
     return out

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from piezo_ros.core.bag.errors import BagError
@@ -42,22 +41,74 @@ def read_metadata(bag: str | Path) -> dict:
     """
     path = Path(bag) / 'metadata.yaml'
     try:
-        return yaml.safe_load(path.read_text())['rosbag2_bagfile_information']
-    except (OSError, KeyError, TypeError, yaml.YAMLError) as exc:
+        info = yaml.safe_load(path.read_text())['rosbag2_bagfile_information']
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
         raise BagError(f'{path} is not a readable rosbag2 metadata file: {exc}') from exc
+    if not isinstance(info, dict):
+        raise BagError(f'{path} is not a readable rosbag2 metadata file')
+    return info
 
 
 def bag_files(bag: str | Path) -> list[Path]:
-    """The MCAP files of a bag, in split order (from metadata.yaml, else by index)."""
+    """The MCAP files of a bag, in split order (from metadata.yaml, else by index).
+
+    Raises:
+        BagError: If metadata.yaml is damaged or names a file outside the bag directory,
+            or there are no .mcap files.
+    """
     bag = Path(bag)
     if (bag / 'metadata.yaml').is_file():
-        return [bag / p for p in read_metadata(bag)['relative_file_paths']]
+        paths = read_metadata(bag).get('relative_file_paths')
+        if not isinstance(paths, list) or not all(isinstance(p, str) for p in paths):
+            raise BagError(f'{bag / "metadata.yaml"} has no list of relative_file_paths')
+        files = [bag / p for p in paths]
+        outside = [p for p in paths if Path(p).is_absolute() or (bag / p).resolve().parent
+                   != bag.resolve()]
+        if outside:
+            raise BagError(f'{bag / "metadata.yaml"} names files outside {bag}: {outside}')
+        return files
     files = sorted(bag.glob('*.mcap'), key=lambda p: int(re.findall(r'(\d+)\.mcap$', p.name)[0]
                                                          if re.search(r'\d+\.mcap$', p.name)
                                                          else -1))
     if not files:
         raise BagError(f'{bag} holds no .mcap files')
     return files
+
+
+def source_files(src: str | Path) -> list[Path]:
+    """The MCAP files to recover from src (a bag directory or one .mcap file), found by
+    name when metadata.yaml is damaged; empty files (killed before the first byte) left
+    out.
+
+    Raises:
+        BagError: If src does not exist, or no file in it starts like an MCAP file.
+    """
+    src = Path(src)
+    if not src.exists():
+        raise BagError(f'{src} does not exist')
+    if src.is_dir():
+        try:
+            candidates = bag_files(src)
+        except BagError:
+            candidates = sorted(src.glob('*.mcap'))
+    else:
+        candidates = [src]
+    files = [p for p in candidates if p.is_file() and p.stat().st_size > 0]
+    bad = [p for p in files if _magic(p) != MAGIC]
+    if bad and src.is_file():
+        raise BagError(f'{src} is not an MCAP file')
+    files = [p for p in files if p not in bad]
+    if not files:
+        raise BagError(f'{src} holds no MCAP file to recover')
+    return files
+
+
+MAGIC = b'\x89MCAP0\r\n'
+
+
+def _magic(path: Path) -> bytes:
+    with open(path, 'rb') as f:
+        return f.read(len(MAGIC))
 
 
 @dataclass(frozen=True)
@@ -150,11 +201,12 @@ def _messages(bag: str | Path, topic: str):
     for path in bag_files(bag):
         try:
             with open(path, 'rb') as stream:
-                for schema, _channel, message in make_reader(stream).iter_messages(
-                        topics=[topic]):
+                for schema, _channel, message in make_reader(
+                        stream, validate_crcs=True).iter_messages(topics=[topic]):
                     yield schema, message
-        except (McapError, struct.error, OSError, ValueError) as exc:
-            raise BagError(f'{path} cannot be read ({exc}); try piezo_bag_recover') from exc
+        except Exception as exc:  # McapError, a CRC mismatch, ZstdError, a cut file ...
+            raise BagError(f'{path} cannot be read ({type(exc).__name__}: {exc}); run '
+                           'piezo_bag_recover on the bag to keep what is intact') from exc
 
 
 def read_topic(bag: str | Path, topic: str) -> TopicData:

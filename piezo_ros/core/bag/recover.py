@@ -1,44 +1,78 @@
-"""Recover the readable part of a bag whose writer was killed (no summary, a cut chunk)."""
+"""Recovering a killed or damaged recording: every chunk whose CRC holds, into a new bag."""
 from __future__ import annotations
 
-import struct
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 
-from piezo_ros.core.bag.reader import bag_files
+from piezo_ros.core.bag.reader import source_files
 from piezo_ros.core.bag.writer import BagWriter
 
 
-def recover_bag(src: str | Path, dst: str | Path, compression: str = 'zstd') -> dict[str, int]:
-    """Copy every message of every complete chunk of src into a new, indexed bag at dst.
+@dataclass
+class Recovery:
+    """What recovery kept and left out.
 
-    The source is only read, never changed. Records are read in file order up to
-    the first damaged or missing byte; the messages of chunks before it are kept.
+    Attributes:
+        counts: Messages recovered per topic.
+        skipped: One line per chunk left out (file, offset, why).
+        cut: The files whose end was cut (no summary: a killed writer's last file).
+    """
 
-    Returns:
-        Messages recovered per topic.
+    counts: dict[str, int] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+    cut: list[str] = field(default_factory=list)
+
+
+def recover_bag(src: str | Path, dst: str | Path, compression: str = 'zstd') -> Recovery:
+    """Copy every message of every intact chunk of src into a new, indexed bag at dst.
+
+    The source is only read, never changed, and checked before dst is created. Each
+    chunk's CRC is checked: a damaged chunk (a flipped byte, a broken zstd frame) is
+    skipped and reported, and reading goes on with the next record; a cut end ends
+    the file. A garbage or missing metadata.yaml does not matter: the .mcap files are
+    found by name.
 
     Raises:
-        BagError: If dst exists or src has no MCAP files.
+        BagError: If src is missing, holds no MCAP file or is not one, or dst exists.
     """
+    files = source_files(src)
+    out = Recovery()
+    with BagWriter(dst, compression=compression) as writer:
+        for path in files:
+            _copy_file(path, writer, out)
+        out.counts = writer.counts
+    return out
+
+
+def _copy_file(path: Path, writer: BagWriter, out: Recovery) -> None:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    with BagWriter(dst, compression=compression) as out:
-        for path in bag_files(src) if Path(src).is_dir() else [Path(src)]:
-            if not path.is_file():
-                continue
-            with open(path, 'rb') as stream:
+    with open(path, 'rb') as stream:
+        records = StreamReader(stream, emit_chunks=True).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            # the cut end of a killed writer's file: McapError, EOFError, struct.error ...
+            except Exception as exc:
+                out.cut.append(f'{path.name}: ends at byte {stream.tell()} ({exc})')
+                return
+            if isinstance(record, Chunk):
                 try:
-                    for record in StreamReader(stream, emit_chunks=False).records:
-                        _copy(record, schemas, channels, out)
-                except (McapError, EOFError, ValueError, OSError, struct.error):
-                    pass  # the cut end of a killed writer's (or a full disk's) last file
-            schemas.clear()
-            channels.clear()
-        return out.counts
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception as exc:  # CRC, zstd (ZstdError) or lz4: this chunk only
+                    out.skipped.append(f'{path.name}: chunk of {record.message_start_time}-'
+                                       f'{record.message_end_time} ns skipped '
+                                       f'({type(exc).__name__}: {exc})')
+                    continue
+                for r in inner:
+                    _copy(r, schemas, channels, writer)
+            else:
+                _copy(record, schemas, channels, writer)
 
 
 def _copy(record, schemas: dict[int, Schema], channels: dict[int, Channel],
