@@ -199,9 +199,9 @@ class StalledDisk(BagWriter):
 
 
 def test_background_writer_keeps_taking_messages_while_the_disk_stalls(tmp_path):
-    writer = StalledDisk(tmp_path / 'stalled', flush_interval_s=1e-6)
+    writer = StalledDisk(tmp_path / 'stalled')
     writer.open()
-    bag = BackgroundWriter(writer)
+    bag = BackgroundWriter(writer, flush_interval_s=1e-6)
     bag.add_topic('/voltage', FLOAT64, message_definition(FLOAT64), RELIABLE_VOLATILE)
     bag.write('/voltage', cdr_float64(-1.0), T0)
     assert writer.flushing.wait(timeout=30.0)  # the writing thread is stuck in a flush

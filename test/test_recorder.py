@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
+import struct
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,7 +23,7 @@ from ros_helpers import graph
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.core.bag import BagError, read_topic, recover_bag
+from piezo_ros.core.bag import BagError, BagWriter, read_topic, recover_bag
 from piezo_ros.nodes.recorder import RecorderNode
 from piezo_ros.nodes.stage import PiezoStageNode
 from piezo_ros.nodes.waveform import WaveformNode
@@ -180,7 +183,7 @@ class RecorderProcess:
             self.proc.wait()
 
 
-@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT])
 def test_signal_gives_a_complete_bag(tmp_path, sig):
     bag = tmp_path / 'stopped'
     with graph() as g:
@@ -263,3 +266,134 @@ def test_duration_ends_the_recording(tmp_path):
     assert (bag / 'metadata.yaml').is_file() and (bag / 'timed_0.mcap').is_file()
     with open(bag / 'timed_0.mcap', 'rb') as f:
         assert make_reader(f).get_summary() is not None  # closed properly, with a summary
+
+
+@pytest.mark.parametrize('params, reason', [
+    (['topics:=[voltage, "bad name!"]'], 'topics:'), (['duration_s:=-1.0'], 'duration_s'),
+    (['compression:=gzip'], 'compression must be one of')])
+def test_bad_startup_parameters_are_refused_before_the_bag_exists(tmp_path, params, reason):
+    bag = tmp_path / 'never'
+    args = [sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args', '-p',
+            f'output:={bag}']
+    for p in params:
+        args += ['-p', p]
+    proc = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and reason in proc.stderr, proc.stderr
+    assert 'Traceback' not in proc.stderr and not bag.exists()
+
+
+class BrokenWriter(BagWriter):
+    """A BagWriter that fails with an unexpected exception (not OSError) at message 500."""
+
+    def write(self, topic, data, log_time_ns, publish_time_ns=None) -> None:
+        if sum(self.counts.values()) == 500:
+            raise TypeError('an unexpected bug')
+        super().write(topic, data, log_time_ns, publish_time_ns)
+
+
+class StuckDisk(BagWriter):
+    """A BagWriter whose flushes never return while `stuck` is set."""
+
+    stuck = threading.Event()
+    entered = threading.Event()
+
+    def flush(self) -> None:
+        self.entered.set()
+        while self.stuck.is_set():
+            time.sleep(0.01)
+        super().flush()
+
+
+def test_an_unexpected_error_in_the_writing_thread_is_reported_and_counted(
+        tmp_path, monkeypatch):
+    monkeypatch.setattr('piezo_ros.nodes.recorder.BagWriter', BrokenWriter)
+    bag = tmp_path / 'broken'
+    with graph() as g:
+        rec = recorder(g, bag, topics=['numbers'])
+        node = g.add(Node('numbers', context=g.context))
+        pub = node.create_publisher(Float64, 'numbers', KEEP_ALL)
+        g.wait_for(lambda: '/numbers' in rec.recording and pub.get_subscription_count() > 0,
+                   what='the recorder')
+        for i in range(2000):
+            pub.publish(Float64(data=float(i)))
+        g.wait_for(lambda: rec.received.get('/numbers') == 2000, what='2000 messages')
+        rec.close()
+    assert rec.exit_status == 1
+    assert rec.finished.result() == {'/numbers': 500}  # what was written, not received
+    assert counts_in_metadata(bag) == {'/numbers': 500}
+    values = [m.data for _, m in rosbags_messages(bag)['/numbers']]
+    assert values == [float(i) for i in range(500)]
+
+
+def stuck_recorder(g, bag: Path, close_timeout_s: float) -> RecorderNode:
+    """A recorder that has taken 100 messages and whose writing thread is stuck in a flush."""
+    rec = recorder(g, bag, topics=['numbers'], close_timeout_s=close_timeout_s,
+                   flush_interval_s=0.05)
+    node = g.add(Node('numbers', context=g.context))
+    pub = node.create_publisher(Float64, 'numbers', KEEP_ALL)
+    g.wait_for(lambda: '/numbers' in rec.recording and pub.get_subscription_count() > 0,
+               what='the recorder')
+    for i in range(100):
+        pub.publish(Float64(data=float(i)))
+    g.wait_for(lambda: rec.received.get('/numbers') == 100, what='100 messages')
+    g.wait_for(StuckDisk.entered.is_set, what='the writing thread stuck in a flush')
+    return rec
+
+
+@pytest.mark.parametrize('how', ['timeout', 'second signal'])
+def test_close_waits_for_a_stuck_disk_only_so_long(tmp_path, monkeypatch, how):
+    monkeypatch.setattr('piezo_ros.nodes.recorder.BagWriter', StuckDisk)
+    StuckDisk.stuck.set()
+    StuckDisk.entered.clear()
+    try:
+        with graph() as g:
+            rec = stuck_recorder(g, tmp_path / 'stuck', 0.5 if how == 'timeout' else 600.0)
+            if how == 'second signal':
+                threading.Timer(0.3, rec.abandon).start()  # what spin.run does on it
+            start = time.monotonic()
+            rec.close()
+            assert time.monotonic() - start < 5.0
+    finally:
+        StuckDisk.stuck.clear()
+    assert rec.exit_status == 1
+
+
+class SlowDisk(BagWriter):
+    """Writes about 5000 messages/s at most: slower than an 8 kHz producer."""
+
+    def write(self, *args, **kwargs) -> None:
+        time.sleep(2e-4)
+        super().write(*args, **kwargs)
+
+
+def test_a_kill_under_a_load_that_outruns_the_writer_loses_at_most_the_flush_interval(
+        tmp_path):
+    """A SIGKILL's view of the bag: the directory copied as it is, after 3 s of 8 kHz into a
+    writer that cannot keep up, log time = receive time as the recorder stamps it (after
+    waiting for room). The copy
+    holds every message but those of the last flush interval (0.5 s), give or take the
+    time a flush takes."""
+    from piezo_ros.core.bag import BackgroundWriter, message_definition
+    writer = SlowDisk(tmp_path / 'slow')
+    writer.open()
+    bag = BackgroundWriter(writer, flush_interval_s=0.5)
+    bag.add_topic('/numbers', 'std_msgs/msg/Float64', message_definition('std_msgs/msg/Float64'))
+    start, sent = time.monotonic(), []
+    while time.monotonic() - start < 3.0:
+        for _ in range(8):  # 8 per millisecond
+            bag.make_room()  # as the recorder does before it stamps a message
+            sent.append(time.monotonic_ns())
+            bag.write('/numbers', b'\x00\x01\x00\x00' + struct.pack('<d', float(len(sent) - 1)),
+                      sent[-1])
+        time.sleep(1e-3)
+    killed_ns = time.monotonic_ns()
+    snapshot = tmp_path / 'snapshot'
+    shutil.copytree(tmp_path / 'slow', snapshot)
+    bag.close()
+    recovered = rosbags_messages(recover_bag(snapshot, tmp_path / 'recovered') and
+                                 tmp_path / 'recovered')['/numbers']
+    assert counts_in_metadata(snapshot)['/numbers'] <= len(recovered)  # metadata is true
+    assert [m.data for _, m in recovered] == [float(i) for i in range(len(recovered))]
+    if len(recovered) < len(sent):  # what was lost came in within the last flush interval
+        assert killed_ns - sent[len(recovered)] <= (0.5 + 0.1) * 1e9
+    assert bag.waited_s > 0.3  # the producer was held back, the backlog did not grow

@@ -5,6 +5,7 @@ import importlib
 import json
 import socket
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from std_srvs.srv import Trigger
 from piezo_ros.core import names
 from piezo_ros.core.bag import BackgroundWriter, BagError, BagWriter, message_definition
 from piezo_ros.core.bag.metadata import qos_yaml
+from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import declare
 from piezo_ros.nodes.spin import run
@@ -41,12 +43,15 @@ PARAMETERS = (
     ('max_bag_size_bytes', 0, _ro('split to a new file at this size; 0 = never')),
     ('max_bag_duration_s', 0.0, _ro('split to a new file after this long [s]; 0 = never')),
     ('compression', 'zstd', _ro('chunk compression: zstd, lz4 or none')),
-    ('flush_interval_s', 0.5, _ro('write the open chunk at least this often [s]')),
+    ('flush_interval_s', 0.5, _ro('the most a kill may lose [s]: what came in within it '
+                                  'may not be on disk yet')),
     ('qos_depth', 10000, _ro('subscription queue per topic; 0 = keep all (a reliable '
                              'publisher then waits rather than a message is dropped)')),
     ('provenance_nodes', [names.STAGE_NODE, names.WAVEFORM_NODE],
      _ro('nodes whose parameters go into the bag as metadata')),
     ('discovery_period_s', 0.1, _ro('how often to look for the topics to record [s]')),
+    ('close_timeout_s', 10.0, _ro('on close, how long to wait for the writing of a backlog '
+                                  '[s]; a second SIGINT stops waiting')),
 )
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 
@@ -79,14 +84,24 @@ class RecorderNode(Node):
         self._p = declare(self, PARAMETERS)
         output = self._p['output'] or time.strftime('runs/piezo_%Y_%m_%d-%H_%M_%S')
         self.finished = Future()
+        self.exit_status = 0
+        self._abandon = threading.Event()
+        # everything checked before the bag directory exists, so a refusal leaves nothing
+        try:
+            self._wanted = {self.resolve_topic_name(t) for t in self._p['topics']}
+        except (ValueError, RuntimeError) as exc:  # rclpy's invalid-name errors
+            raise ParameterError(f'topics: {exc}') from None
+        for name in ('duration_s', 'max_bag_duration_s', 'close_timeout_s'):
+            if not 0.0 <= self._p[name] < float('inf'):
+                raise ParameterError(f'{name} must be >= 0 and finite, got {self._p[name]}')
+        if self._p['qos_depth'] < 0 or self._p['discovery_period_s'] <= 0.0:
+            raise ParameterError('qos_depth must be >= 0 and discovery_period_s > 0')
         writer = BagWriter(
             Path(output), compression=self._p['compression'],
-            flush_interval_s=self._p['flush_interval_s'],
             max_bag_size_bytes=self._p['max_bag_size_bytes'],
             max_bag_duration_s=self._p['max_bag_duration_s'])
         writer.open()  # BagError (existing path, ...) ends start-up with its message
-        self._writer = BackgroundWriter(writer)
-        self._wanted = {self.resolve_topic_name(t) for t in self._p['topics']}
+        self._writer = BackgroundWriter(writer, self._p['flush_interval_s'])
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self._received: dict[str, int] = {}
@@ -126,19 +141,44 @@ class RecorderNode(Node):
         return set(self._subs)
 
     def close(self) -> None:
-        """Finish the bag, log the counts per topic and complete `finished`; idempotent."""
+        """Finish the bag, log the counts written per topic and complete `finished`;
+        idempotent. Waits for a backlog at most close_timeout_s, or until `abandon`; a
+        recording that lost anything sets exit_status 1."""
         if self.finished.done():
             return
         for topic, sub in self._subs.items():
             self._write_queued(topic, sub, None)
+        closed = False
+        deadline = time.monotonic() + self._p['close_timeout_s']
         try:
-            self._writer.close()
-        except OSError as exc:
+            while not closed and not self._abandon.is_set() and time.monotonic() < deadline:
+                closed = self._writer.close(timeout_s=0.1)  # slices: signals get through
+        except Exception as exc:  # finishing the last file failed (a full disk)
             self.get_logger().error(f'closing {self._writer.path} failed: {exc}')
+            closed, self.exit_status = True, 1
+        if not closed:
+            self.exit_status = 1
+            self.get_logger().error(
+                f'gave up waiting for {self._writer.backlog} queued operations; '
+                f'{self._writer.path} holds what was flushed: run piezo_bag_recover on it')
         self._report_error()
-        counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._received.items())) or 'none'
+        written = self._writer.written
+        counts = ', '.join(f'{t}: {written.get(t, 0)}' for t in sorted(self._received)) or 'none'
         self.get_logger().info(f'closed {self._writer.path}; messages per topic: {counts}')
-        self.finished.set_result(dict(self._received))
+        lost = {t: n - written.get(t, 0) for t, n in self._received.items()
+                if n != written.get(t, 0)}
+        if lost:
+            self.exit_status = 1
+            self.get_logger().error(f'received but not written: {lost}')
+        if self._writer.waited_s > 0.0:
+            self.get_logger().warning(
+                f'the disk was slower than the messages: receiving waited '
+                f'{self._writer.waited_s:.2f} s in all for the writing to catch up')
+        self.finished.set_result(written)
+
+    def abandon(self) -> None:
+        """Stop waiting for a backlog on close (a second SIGINT)."""
+        self._abandon.set()
 
     def destroy_node(self) -> None:
         """Close the bag first: a shutdown by signal or by the caller keeps the recording."""
@@ -196,10 +236,12 @@ class RecorderNode(Node):
 
     def _write_queued(self, topic: str, sub, data: bytes | None) -> None:
         """Queue data and every message already waiting on sub for writing."""
-        clock = self.get_clock()
+        clock, writer = self.get_clock(), self._writer
         if data is not None:
+            writer.make_room()
             self._write(topic, data, clock.now().nanoseconds)
         for more in queued(sub):
+            writer.make_room()  # a slow disk holds the executor back here, before the stamp
             self._write(topic, more, clock.now().nanoseconds)
 
     def _write(self, topic: str, data: bytes, log_time_ns: int) -> None:
@@ -212,6 +254,7 @@ class RecorderNode(Node):
 
     def _report_error(self) -> None:
         if self._writer.error is not None:
+            self.exit_status = 1
             self.get_logger().error(
                 f'writing to {self._writer.path} failed: {self._writer.error}; the recording '
                 'stopped there, the bag keeps what came before')
@@ -247,7 +290,7 @@ def main(args: list[str] | None = None) -> None:
     # while the writing thread compresses and indexes a chunk, the executor thread waits for
     # the GIL up to the switch interval before it can stamp a message: 0.5 ms, not 5 ms
     sys.setswitchinterval(5e-4)
-    run(names.RECORDER_NODE, RecorderNode, args)
+    run(names.RECORDER_NODE, RecorderNode, args, on_repeated_signal=RecorderNode.abandon)
 
 
 if __name__ == '__main__':

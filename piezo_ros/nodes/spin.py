@@ -4,17 +4,22 @@ from __future__ import annotations
 import signal
 import sys
 from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from piezo_ros.core.bag import BagError
 from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes.realtime import use_fifo
+
+RCLError = _rclpy.RCLError
 
 EXECUTORS = ('events', 'single')
 
@@ -49,22 +54,44 @@ def schedule(node: Node) -> None:
         node.get_logger().info(f'running under SCHED_FIFO priority {priority}')
 
 
-def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Spin the node made by factory until SIGINT, SIGTERM, an external shutdown or, for a
-    node with a `finished` future, its completion; then destroy it and shut down.
+@runtime_checkable
+class Finishing(Protocol):
+    """A node that ends its process itself: `finished` completes when it is done, and
+    `exit_status` says whether the job succeeded (0) or not."""
+
+    finished: Future
+    exit_status: int
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
+        on_repeated_signal: Callable[[Node], None] | None = None) -> None:
+    """Spin the node made by factory until SIGINT, SIGTERM, SIGHUP, SIGQUIT, an external
+    shutdown or, for a Finishing node, its completion; then destroy it and shut down.
 
     A signal stops the loop but not the context: callbacks already queued still run and
     the node is destroyed while it can still take messages, so nothing in flight is lost.
-    Invalid start-up parameters (or a refused bag path) end the process with status 2
-    and one log line.
+    A second signal calls on_repeated_signal(node) (the recorder stops waiting for its
+    backlog). Invalid start-up parameters, a malformed parameters file or a refused bag
+    path end the process with status 2 and one log line; a Finishing node's exit_status
+    is the process's.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.append(signum))
-    node = None
+    node: Node | None = None
+
+    def on_signal(signum: int, _frame) -> None:
+        stop.append(signum)
+        if len(stop) > 1 and on_repeated_signal is not None and node is not None:
+            on_repeated_signal(node)
+
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, on_signal)
+    status = 0
     try:
         try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
             node = factory()
         except (ParameterError, ParameterException) as exc:
             rclpy.logging.get_logger(name).fatal(f'invalid parameters: {exc}')
@@ -72,13 +99,17 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -
         except BagError as exc:
             rclpy.logging.get_logger(name).fatal(f'cannot record: {exc}')
             sys.exit(2)
+        except RCLError as exc:  # rcl refuses the arguments: a malformed --params-file
+            reason = str(exc).splitlines()[0]
+            rclpy.logging.get_logger(name).fatal(f'invalid arguments: {reason}')
+            sys.exit(2)
         schedule(node)
         executor = make_executor(node)
         executor.add_node(node)
-        finished = getattr(node, 'finished', None)
+        finishing = isinstance(node, Finishing)
         # a spin_once loop: EventsExecutor.spin() of Jazzy's rclpy 7.1 neither services
         # timers reliably nor returns on shutdown
-        while not stop and node.context.ok() and not (finished and finished.done()):
+        while not stop and node.context.ok() and not (finishing and node.finished.done()):
             executor.spin_once(timeout_sec=0.1)
         if stop:
             executor.spin_once(timeout_sec=0.0)  # what was already taken gets its callback
@@ -87,4 +118,7 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None) -
     finally:
         if node is not None:
             node.destroy_node()
+            status = node.exit_status if isinstance(node, Finishing) else 0
         rclpy.try_shutdown()
+    if status:
+        sys.exit(status)

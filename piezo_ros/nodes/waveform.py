@@ -63,6 +63,7 @@ class WaveformNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._start_ns: int | None = None
         self.finished = Future()  # completed after the last cycle when exit_when_done is set
+        self.exit_status = 0
         self._playing, self._finished = bool(values['autostart']), False
         self._pub_done.publish(Bool(data=False))
         self._timer = self.create_timer(1.0 / rate_hz, self._on_tick)

@@ -1,7 +1,6 @@
 """Write rosbag2 bags in MCAP storage: chunked, compressed, indexed, split without loss."""
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from types import TracebackType
 
@@ -20,33 +19,32 @@ class BagWriter:
     """A rosbag2 MCAP bag directory being written.
 
     Messages are written synchronously into the current chunk; a chunk is closed
-    when it reaches chunk_size_bytes or is flush_interval_s old, so a killed
-    process loses at most that much. Splitting starts the next file before the
+    when it reaches chunk_size_bytes or on `flush` (BackgroundWriter flushes by age, so
+    that a killed process loses at most its flush interval). Splitting starts the next
+    file before the
     message that would overflow the current one: none is lost or duplicated.
 
     Args:
         path: Bag directory; must not exist.
         compression: 'zstd', 'lz4' or 'none' (per chunk).
         chunk_size_bytes: Close a chunk once it holds this many bytes.
-        flush_interval_s: Close a chunk at least this often (wall time).
         max_bag_size_bytes: Split when a file reaches this size (0 = never).
         max_bag_duration_s: Split when a file spans this long in log time (0 = never).
     """
 
     def __init__(self, path: str | Path, compression: str = 'zstd',
-                 chunk_size_bytes: int = 1 << 20, flush_interval_s: float = 0.5,
-                 max_bag_size_bytes: int = 0, max_bag_duration_s: float = 0.0) -> None:
+                 chunk_size_bytes: int = 1 << 20, max_bag_size_bytes: int = 0,
+                 max_bag_duration_s: float = 0.0) -> None:
         if compression not in COMPRESSION:
             raise BagError(f'compression must be one of {", ".join(COMPRESSION)}, '
                            f'got {compression!r}')
-        if chunk_size_bytes <= 0 or flush_interval_s <= 0:
-            raise BagError('chunk_size_bytes and flush_interval_s must be > 0')
+        if chunk_size_bytes <= 0:
+            raise BagError('chunk_size_bytes must be > 0')
         if max_bag_size_bytes < 0 or max_bag_duration_s < 0:
             raise BagError('max_bag_size_bytes and max_bag_duration_s must be >= 0')
         self.path = Path(path)
         self._compression = COMPRESSION[compression]
         self._chunk_size = int(chunk_size_bytes)
-        self._flush_interval = float(flush_interval_s)
         self._max_size = int(max_bag_size_bytes)
         self._max_duration_ns = int(max_bag_duration_s * 1e9)
         self._info = BagInfo()
@@ -56,7 +54,6 @@ class BagWriter:
         self._stream = None
         self._channels: dict[str, int] = {}
         self._pending_bytes = 0
-        self._chunk_started = 0.0
         self._closed = False
 
     def __enter__(self) -> BagWriter:
@@ -145,16 +142,15 @@ class BagWriter:
         if self._pending_bytes >= self._chunk_size:
             self.flush()
 
-    def flush_if_due(self) -> None:
-        """Close the open chunk if it is flush_interval_s old."""
-        if self._pending_bytes and time.monotonic() - self._chunk_started >= self._flush_interval:
-            self.flush()
+    @property
+    def pending(self) -> bool:
+        """Whether the open chunk holds messages not written out yet."""
+        return self._pending_bytes > 0
 
     def flush(self) -> None:
         """Close the open chunk, write it out and update metadata.yaml."""
         self._require_open().flush()
         self._pending_bytes = 0
-        self._chunk_started = time.monotonic()
         self._info.write(self.path)
 
     def close(self) -> None:
@@ -194,7 +190,6 @@ class BagWriter:
         for record in self._metadata:
             self._writer.add_metadata(*record)
         self._pending_bytes = 0
-        self._chunk_started = time.monotonic()
         self._info.write(self.path)
 
     def _register(self, topic: str) -> None:
