@@ -121,3 +121,32 @@ def test_invalid_realtime_priority_exits_with_a_clear_message(value, reason):
                           cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and 'realtime_priority' in proc.stderr
     assert reason in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize('module', ['stage', 'waveform', 'recorder'])
+@pytest.mark.parametrize('content', ['piezo_stage:\n  ros__parameters:\n    m: [1.0\n  x: : :\n',
+                                     None])
+def test_a_malformed_or_missing_params_file_exits_with_one_line(tmp_path, module, content):
+    path = tmp_path / 'params.yaml'
+    if content is not None:
+        path.write_text(content)
+    proc = subprocess.run([sys.executable, '-m', f'piezo_ros.nodes.{module}', '--ros-args',
+                           '--params-file', str(path), '-p', f'output:={tmp_path / "bag"}'],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr
+    fatal = [line for line in proc.stderr.splitlines() if 'FATAL' in line]
+    assert len(fatal) == 1 and "Couldn't parse params file" in fatal[0]
+    assert not (tmp_path / 'bag').exists()
+
+
+@pytest.mark.parametrize('args, reason', [(['--frequency-hz', '0'], 'frequency_hz must be > 0'),
+                                          (['--amplitude', '1.0e+308'], 'amplitude must be'),
+                                          (['--cycles', '0'], 'cycles must be >= 1'),
+                                          (['--rate-hz', '1e6'], 'rate_hz must be in')])
+def test_piezo_experiment_refuses_bad_arguments_in_one_line(tmp_path, args, reason):
+    proc = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.experiment', *args, '--out',
+                           str(tmp_path / 'x')], cwd=REPO, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and reason in proc.stderr.splitlines()[-1], proc.stderr
+    assert 'Traceback' not in proc.stderr and not (tmp_path / 'x').exists()

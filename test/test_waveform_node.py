@@ -131,7 +131,9 @@ def test_bad_parameters_rejected_at_run_time():
                                     ('symmetry', 1.5, 'symmetry must be in (0, 1)'),
                                     ('shape', 'zigzag', 'shape must be one of'),
                                     ('amplitude', float('nan'), 'amplitude must be a finite'),
-                                    ('levels', [1.0, float('inf')], 'levels must be a finite')):
+                                    ('levels', [1.0, float('inf')], 'levels must be a finite'),
+                                    ('amplitude', 1e308, 'amplitude must be within'),
+                                    ('dwell_s', 5e-324, 'dwell_s must be in')):
             [result] = g.wait_future(client.set_parameters([Parameter(name, value=value)])).results
             assert not result.successful and reason in result.reason, result.reason
         [ok] = g.wait_future(client.set_parameters([Parameter('shape', value='sine')])).results

@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from piezo_ros.core import ParameterError
 from piezo_ros.core.signals.waveforms import Waveform
@@ -83,3 +85,32 @@ def test_steps_sequence():
 def test_invalid_waveforms_rejected(bad):
     with pytest.raises(ParameterError):
         Waveform().with_values(**bad)
+
+
+@pytest.mark.parametrize('bad, reason', [
+    ({'amplitude': 1e308}, 'amplitude must be within'), ({'offset': -1e308}, 'offset must be'),
+    ({'shape': 'chirp', 'chirp_end_hz': 1e308}, 'chirp_end_hz must be'),
+    ({'shape': 'steps', 'dwell_s': 5e-324}, 'dwell_s must be in'),
+    ({'levels': (0.0, 1e300)}, 'levels must be within'), ({'phase': 1e300}, 'phase must be'),
+    ({'cycles': 10**12}, 'cycles must be')])
+def test_finite_but_absurd_values_are_refused_with_a_reason(bad, reason):
+    with pytest.raises(ParameterError, match=reason):
+        Waveform(**bad)
+
+
+finite_wave = st.builds(
+    Waveform, shape=st.sampled_from(['triangle', 'sine', 'square', 'sawtooth', 'chirp',
+                                     'steps']),
+    amplitude=st.floats(-1e6, 1e6), offset=st.floats(-1e6, 1e6),
+    frequency_hz=st.floats(1e-300, 1e6, exclude_min=False), cycles=st.integers(0, 10**9),
+    symmetry=st.floats(1e-9, 1 - 1e-9), phase=st.floats(-1e9, 1e9),
+    chirp_end_hz=st.floats(1e-300, 1e6), sweep_s=st.floats(1e-6, 1e9),
+    levels=st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=5).map(tuple),
+    dwell_s=st.floats(1e-6, 1e9))
+
+
+@settings(max_examples=300, deadline=None)
+@given(finite_wave, st.lists(st.floats(-1e12, 1e12), min_size=1, max_size=20))
+def test_every_accepted_waveform_gives_finite_values(wave, times):
+    values = wave.sample(np.array(times))
+    assert np.all(np.isfinite(values))

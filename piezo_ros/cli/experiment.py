@@ -18,6 +18,8 @@ from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
 from piezo_ros.core.analysis.experiment import TAIL_S
+from piezo_ros.core.model.params import ParameterError, validate_rate
+from piezo_ros.core.signals.waveforms import Waveform
 from piezo_ros.nodes.services import call_again_until
 from piezo_ros.nodes.waveform import DONE_QOS
 
@@ -150,6 +152,13 @@ def main(argv: list[str] | None = None) -> int:
                         help='joints of the stage, all driven by the same voltage')
     parser.add_argument('--alpha', nargs='+', type=float, help='alpha of each joint')
     args = parser.parse_args(argv)
+    try:  # the nodes would refuse these too, but only after the processes started
+        Waveform(amplitude=args.amplitude, frequency_hz=args.frequency_hz, cycles=args.cycles)
+        validate_rate(args.rate_hz)
+        if args.cycles < 1:
+            raise ParameterError(f'cycles must be >= 1, got {args.cycles}')
+    except ParameterError as exc:
+        parser.error(str(exc))  # one line, exit status 2
     stage: list[str] = []
     if args.joint_names:  # quoted, so that y or no stay strings (ROS parameters are YAML)
         stage += ['-p', 'joint_names:=[' + ', '.join(f"'{n}'" for n in args.joint_names) + ']']

@@ -17,6 +17,13 @@ from numpy.typing import ArrayLike
 from piezo_ros.core.model.params import ParameterError
 
 SHAPES = ('triangle', 'sine', 'square', 'sawtooth', 'chirp', 'steps')
+# finite but absurd values overflow the sums and products of the shapes (1e308 V gives inf,
+# a 1e308 Hz chirp NaN, a 5e-324 s dwell an index past any array): a drive signal lives
+# far inside these
+VOLTS_MAX = 1e6
+FREQUENCY_HZ_MAX = 1e6
+DURATION_S = (1e-6, 1e9)
+CYCLES_MAX = 10**9
 
 
 @dataclass(frozen=True)
@@ -61,9 +68,24 @@ class Waveform:
                     raise ParameterError(f'{f.name} must be a finite number, got {value!r}')
         if isinstance(self.cycles, float) and not self.cycles.is_integer() or self.cycles < 0:
             raise ParameterError(f'cycles must be a whole number >= 0, got {self.cycles}')
-        for name in ('frequency_hz', 'chirp_end_hz', 'sweep_s', 'dwell_s'):
-            if getattr(self, name) <= 0.0:
-                raise ParameterError(f'{name} must be > 0, got {getattr(self, name)}')
+        for name in ('frequency_hz', 'chirp_end_hz'):
+            if not 0.0 < getattr(self, name) <= FREQUENCY_HZ_MAX:
+                raise ParameterError(f'{name} must be > 0 and <= {FREQUENCY_HZ_MAX:g} Hz, got '
+                                     f'{getattr(self, name)}')
+        for name in ('sweep_s', 'dwell_s'):
+            if not DURATION_S[0] <= getattr(self, name) <= DURATION_S[1]:
+                raise ParameterError(f'{name} must be in [{DURATION_S[0]:g}, '
+                                     f'{DURATION_S[1]:g}] s, got {getattr(self, name)}')
+        for name in ('amplitude', 'offset'):
+            if abs(getattr(self, name)) > VOLTS_MAX:
+                raise ParameterError(f'{name} must be within +-{VOLTS_MAX:g} V, got '
+                                     f'{getattr(self, name)}')
+        if any(abs(v) > VOLTS_MAX for v in self.levels):
+            raise ParameterError(f'levels must be within +-{VOLTS_MAX:g} V')
+        if self.cycles > CYCLES_MAX:
+            raise ParameterError(f'cycles must be <= {CYCLES_MAX}, got {self.cycles}')
+        if abs(self.phase) > 1e9:
+            raise ParameterError(f'phase must be within +-1e9 rad, got {self.phase}')
         if not 0.0 < self.symmetry < 1.0:
             raise ParameterError(f'symmetry must be in (0, 1), got {self.symmetry}')
         if self.shape == 'steps' and not self.levels:
