@@ -1,14 +1,18 @@
 """Property-based tests of the core (hypothesis): bounded, finite, all-or-nothing validation."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from hypothesis import example, given, settings
+import pytest
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from ros_helpers import graph
 
-from piezo_ros.core import ParameterError, PiezoStage, StageParams, simulate
+from piezo_ros.core import PiezoStage, StageParams, simulate
 from piezo_ros.core.model.runner import StageRunner
+from piezo_ros.nodes.stage import PiezoStageNode
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
@@ -37,22 +41,58 @@ def test_bounded_and_finite_for_any_valid_parameters_and_path(p, path, dt):
         assert np.all(np.isfinite(array))
 
 
-@settings(max_examples=300, deadline=None)
-@given(st.dictionaries(st.sampled_from(['m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext']),
-                       st.one_of(st.floats(), st.integers(-5, 5), st.text(max_size=3),
-                                 st.none()), min_size=1))
-def test_invalid_parameters_are_rejected_whole(changes):
-    stage = PiezoStage()
-    before = (stage.params, stage.state)
+PHYSICAL = ['m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext']
+wild = st.one_of(st.floats(), st.floats(-1e308, 1e308), st.floats(-1e-300, 1e-300),
+                 st.floats(1e-3, 1e4),
+                 st.integers(-5, 5), st.text(max_size=3),
+                 st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=3))
+
+
+@pytest.fixture(scope='module')
+def stage_service():
+    """One sim-time stage node and a parameter client, over DDS, for many examples."""
+    with graph() as g:
+        stage = g.add(PiezoStageNode(context=g.context, parameter_overrides=[
+            Parameter('use_sim_time', value=True)]))
+        probe = g.add(Node('param_probe', context=g.context))
+        client = AsyncParameterClient(probe, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=10.0)
+        yield g, stage, client
+
+
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.dictionaries(st.sampled_from(PHYSICAL + ['voltage_min', 'voltage_max', 'rate_hz']),
+                       wild, min_size=1, max_size=4))
+def test_parameter_requests_are_applied_whole_or_not_at_all_and_keep_the_model_finite(
+        stage_service, changes):
+    """Through the node's parameter service: a request either changes every parameter it
+    names or none, and whatever is accepted keeps the model finite for any voltage."""
+    g, stage, client = stage_service
+    before = {n: stage.get_parameter(n).value for n in changes}
+    params_before = stage.runner.stage.params
     try:
-        params = stage.params[0].with_values(**changes)
-    except ParameterError:
-        assert (stage.params, stage.state) == before  # nothing half-applied
+        request = [Parameter(n, value=v) for n, v in changes.items()]
+    except (TypeError, ValueError):
+        event('rclpy refuses to build it')
+        return  # rclpy itself refuses to build such a value
+    results = g.wait_future(client.set_parameters(request)).results
+    outcomes = {r.successful for r in results}
+    event(f'accepted: {outcomes}')
+    assert len(outcomes) == 1  # all or nothing
+    if outcomes == {False}:
+        assert {n: stage.get_parameter(n).value for n in changes} == before
+        assert stage.runner.stage.params == params_before
         return
-    for name, value in params.as_dict().items():
-        assert math.isfinite(value), name
-    assert params.m > 0 and params.k > 0 and params.d > 0 and params.b >= 0
-    assert params.alpha >= 0 and params.beta >= abs(params.gamma)
+    runner = StageRunner(PiezoStage(stage.runner.stage.params), 1_000_000)
+    runner.start(0)
+    for k, u in enumerate((stage.commands.voltage_max, stage.commands.voltage_min,
+                           stage.commands.voltage_max)):
+        runner.command(k * 7_000_000, u)
+        runner.advance_to((k + 1) * 7_000_000)
+        runner.advance_to((k + 1) * 7_000_000 + 3600 * 10**9 * (k == 1))  # a long catch-up
+    s = runner.stage
+    assert np.all(np.isfinite(np.concatenate([s.x, s.v, s.z])))
 
 
 @settings(max_examples=200, deadline=None)

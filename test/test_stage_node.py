@@ -415,3 +415,36 @@ def test_a_topic_based_ros2_control_bridge_drives_the_stage():
             assert seen.effort[-1] == [10.0 * k, 20.0, 5.0]
             assert seen.names[-1] == XYZ and len(seen.velocity[-1]) == 3
         assert seen.position[-1][0] > 0.0
+
+
+def test_finite_but_absurd_parameters_are_refused_and_the_model_stays_finite():
+    with started() as (g, stage, probe):
+        client = AsyncParameterClient(probe.node, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=5.0)
+        for change in ({'b': 1.0e308}, {'m': 1e-310}, {'alpha': 1.0e308},
+                       {'k': 1.0e308, 'm': 1e-5}):
+            results = set_params(g, client, **change)
+            assert not any(r.successful for r in results), change
+            assert 'would overflow' in results[0].reason, results[0].reason
+        assert stage.runner.stage.params == (StageParams(),)
+        probe.command(stage, 150.0)
+        for k in range(1, 4):
+            probe.tick(T0_NS + k * 200 * P_NS)
+        assert all(math.isfinite(v) for v in probe.states.position[-1] + probe.states.velocity[-1])
+
+
+def test_a_set_parameters_request_is_applied_all_or_nothing():
+    """rclpy applies a SetParameters request parameter by parameter; the stage applies it
+    whole: an invalid part refuses all of it, and a pair valid only together is accepted."""
+    with graph() as g:
+        stage = sim_stage(g)
+        probe = Probe(g)
+        client = AsyncParameterClient(probe.node, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=5.0)
+        results = set_params(g, client, alpha=0.4, beta=0.001)  # beta < |gamma|: invalid
+        assert [r.successful for r in results] == [False, False]
+        assert stage.runner.stage.params == (StageParams(),)
+        assert stage.get_parameter('alpha').value == 0.38
+        results = set_params(g, client, beta=0.01, gamma=0.005)  # beta alone would be refused
+        assert [r.successful for r in results] == [True, True]
+        assert stage.runner.stage.params == (StageParams(beta=0.01, gamma=0.005),)

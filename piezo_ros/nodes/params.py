@@ -5,8 +5,10 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.parameter_service import ParameterService
 
 from piezo_ros.core.model.params import ParameterError
 
@@ -47,3 +49,20 @@ def guard(node: Node, names: Iterable[str],
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(on_set)
+
+
+class AtomicParameterService(ParameterService):
+    """rclpy's parameter services, except that a SetParameters request is applied all or
+    nothing: rclpy applies its parameters one by one, so `ros2 param load` or a client
+    setting [beta, gamma] could leave half of a change applied, or refuse a valid pair
+    whose first half alone is invalid. Each result then carries the request's outcome."""
+
+    def _set_parameters_callback(self, request, response):
+        node = self._get_node()
+        try:
+            result = node.set_parameters_atomically(
+                [Parameter.from_parameter_msg(p) for p in request.parameters])
+        except ParameterNotDeclaredException as exc:
+            result = SetParametersResult(successful=False, reason=str(exc))
+        response.results = [result] * len(request.parameters)
+        return response

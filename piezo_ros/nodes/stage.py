@@ -17,12 +17,13 @@ from std_srvs.srv import Trigger
 from piezo_ros.core import names
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
-                                         StageParams, joint_limits, joint_params,
+                                         StageParams, check_finite_model, joint_limits,
+                                         joint_params,
                                          validate_joint_names, validate_rate)
 from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.core.model.stage import PiezoStage
 from piezo_ros.nodes.intake import queued
-from piezo_ros.nodes.params import declare, describe, guard
+from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
 from piezo_ros.nodes.spin import EXECUTORS, run
 
@@ -73,8 +74,10 @@ APPLIED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
 def _check(values: dict[str, Any], joint_names: list[str]):
     """Validate a full parameter set: (per-joint params, rate, (voltage_min, voltage_max));
     raises ParameterError with the reason."""
-    return (joint_params(values, joint_names), validate_rate(values['rate_hz']),
-            joint_limits(values, len(joint_names)))
+    params, rate_hz = joint_params(values, joint_names), validate_rate(values['rate_hz'])
+    limits = joint_limits(values, len(joint_names))
+    check_finite_model(params, joint_names, *limits, 1.0 / rate_hz)
+    return params, rate_hz, limits
 
 
 def _doubles(values: np.ndarray) -> array:
@@ -90,7 +93,8 @@ class PiezoStageNode(Node):
     """The simulated stage: one stamped joint_states message per tick for all joints."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(names.STAGE_NODE, **kwargs)
+        super().__init__(names.STAGE_NODE, start_parameter_services=False, **kwargs)
+        AtomicParameterService(self)
         fixed = declare(self, READ_ONLY)
         self._joints = validate_joint_names(fixed['joint_names'])
         if fixed['executor'] not in EXECUTORS:

@@ -172,3 +172,38 @@ def validate_joint_names(names: Any) -> list[str]:
     if len(set(names)) != len(names):
         raise ParameterError(f'joint_names must be distinct, got {names!r}')
     return names
+
+
+def check_finite_model(joints: tuple[StageParams, ...], joint_names: list[str],
+                       voltage_min: list[float], voltage_max: list[float], dt_s: float) -> None:
+    """Check that these parameters keep the model finite, not only valid in sign.
+
+    Finite but absurd values (b = 1e308, m = 1e-310, alpha = 1e308) overflow the
+    discretisation or the hysteresis; so every intermediate of the closed forms must stay
+    finite: the poles, the ZOH coefficients for a step of 1 ns, of dt_s and of an hour, the
+    hysteresis asymptotes alpha d / (beta +- gamma) and the largest forces.
+
+    Raises:
+        ParameterError: Naming the joint and what would overflow.
+    """
+    from piezo_ros.core.model.discretize import zoh
+
+    for name, p, lo, hi in zip(joint_names, joints, voltage_min, voltage_max):
+        u = max(abs(lo), abs(hi))
+        s, w2 = p.b / (2.0 * p.m), p.k / p.m
+        checks = {'b / (2 m) squared': s * s, 'k / m': w2, 'k d u at the voltage limits':
+                  p.k * p.d * u, 'alpha d': p.alpha * p.d, 'f_ext / k': p.f_ext / p.k}
+        for c in (p.beta + p.gamma, p.beta - p.gamma):
+            if c > 0.0:
+                checks['k alpha d / (beta +- gamma)'] = p.k * p.alpha * p.d / c
+        for duration in (1e-9, dt_s, 3600.0):
+            try:
+                total = sum(abs(x) for x in zoh(p.m, p.b, p.k, duration))
+            except (ValueError, OverflowError):  # math.sqrt(nan), math.exp(huge)
+                total = math.inf
+            checks[f'the ZOH coefficients for {duration:g} s'] = total
+        bad = [what for what, value in checks.items() if not math.isfinite(value)]
+        if bad:
+            raise ParameterError(f'joint {name!r}: {", ".join(bad)} would overflow with '
+                                 f'm={p.m:g}, b={p.b:g}, k={p.k:g}, d={p.d:g}, '
+                                 f'alpha={p.alpha:g}')
