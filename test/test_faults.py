@@ -216,11 +216,57 @@ def test_full_disk_gives_a_clear_error_and_a_readable_bag(tmp_path):
                     g.executor.spin_once(timeout_sec=0.005)
             g.wait_for(lambda: recorder.poll() is not None, timeout_s=30.0, what='its exit')
     finally:
-        end(recorder)
+        status = end(recorder)
     text = log.read_text()
+    assert status == 1, text[-2000:]
+    assert counts(bag) == recover_bag(bag, tmp_path / 'again').counts  # metadata is true
     assert 'failed' in text and ('File too large' in text or 'No space' in text), text[-2000:]
     recovered = recover_bag(bag, tmp_path / 'recovered').counts
     values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/numbers']]
     assert recovered['/numbers'] == len(values) > 0  # the chunks written before the error
     # a readable prefix, in order (the flat-out publisher itself may drop samples)
+    assert all(b > a for a, b in zip(values, values[1:]))
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A real 2 MiB filesystem (tmpfs), unmounted afterwards."""
+    mount = tmp_path / 'disk'
+    mount.mkdir()
+    proc = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=2m', 'tmpfs', str(mount)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here (needs root): {proc.stderr.strip()}')
+    try:
+        yield mount
+    finally:
+        subprocess.run(['umount', '-l', str(mount)], check=False)
+
+
+def test_a_really_full_disk_exits_non_zero_and_metadata_says_what_is_on_it(
+        tmp_path, small_disk):
+    bag, log = small_disk / 'full', tmp_path / 'rec.log'
+    recorder = node_process('recorder', '-p', f'output:={bag}', '-p', 'topics:=[numbers]',
+                            '-p', 'flush_interval_s:=0.1', '-p', 'compression:=none', log=log)
+    try:
+        with graph() as g:
+            node = g.add(Node('filler', context=g.context))
+            pub = node.create_publisher(Float64, 'numbers', 1000)
+            g.wait_for(lambda: recorder_follows(node, ['/numbers']), timeout_s=30.0,
+                       what='the recorder')
+            i = 0
+            while recorder.poll() is None and i < 400_000:
+                pub.publish(Float64(data=float(i)))
+                i += 1
+                if i % 500 == 0:
+                    g.executor.spin_once(timeout_sec=0.005)
+            g.wait_for(lambda: recorder.poll() is not None, timeout_s=30.0, what='its exit')
+    finally:
+        status = end(recorder)
+    text = log.read_text()
+    assert status == 1, text[-2000:]
+    assert 'No space left on device' in text, text[-2000:]
+    on_disk = recover_bag(bag, tmp_path / 'recovered').counts
+    assert counts(bag) == on_disk and on_disk['/numbers'] > 1000  # metadata agrees with disk
+    values = [m.data for _, m in rosbags_messages(tmp_path / 'recovered')['/numbers']]
     assert all(b > a for a, b in zip(values, values[1:]))

@@ -253,11 +253,15 @@ class RecorderNode(Node):
             self.close()
 
     def _report_error(self) -> None:
-        if self._writer.error is not None:
+        error = self._writer.error
+        if error is not None:
             self.exit_status = 1
+            notes = ''.join(f' ({n})' for n in getattr(error, '__notes__', []))
             self.get_logger().error(
-                f'writing to {self._writer.path} failed: {self._writer.error}; the recording '
-                'stopped there, the bag keeps what came before')
+                f'writing to {self._writer.path} failed: {type(error).__name__}: {error}'
+                f'{notes}; the recording stopped there, the bag keeps what came before and '
+                f'metadata.yaml counts it ({self._writer.discarded} later messages not '
+                'written)')
 
     def _request_parameters(self, name: str) -> None:
         client = self._param_clients[name]

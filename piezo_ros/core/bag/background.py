@@ -150,3 +150,8 @@ class BackgroundWriter:
             op(*args)
         except Exception as exc:  # any failure stops the writing and is reported
             self.error = exc
+            if isinstance(exc, OSError):  # the disk: what is on it is uncertain, recount it
+                try:
+                    self._writer.salvage()
+                except Exception as salvage_error:  # noqa: BLE001 - reported with the first
+                    exc.add_note(f'and metadata.yaml could not be corrected: {salvage_error}')

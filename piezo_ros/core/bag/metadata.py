@@ -74,11 +74,27 @@ class BagInfo:
             'ros_distro': ROS_DISTRO,
         }
 
-    def write(self, directory: Path) -> None:
-        """Write metadata.yaml atomically (a reader never sees half a file)."""
+    def write(self, directory: Path, in_place_if_full: bool = False) -> None:
+        """Write metadata.yaml atomically (a reader never sees half a file).
+
+        Args:
+            directory: The bag directory.
+            in_place_if_full: Where the disk has no room for a second copy, overwrite the
+                file in place (its blocks are reused) rather than fail.
+        """
         tmp = directory / 'metadata.yaml.tmp'
-        tmp.write_text(self.as_yaml())
-        os.replace(tmp, directory / 'metadata.yaml')
+        text = self.as_yaml()
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, directory / 'metadata.yaml')
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            if not in_place_if_full:
+                raise
+            with open(directory / 'metadata.yaml', 'r+' if (directory / 'metadata.yaml')
+                      .exists() else 'w') as f:
+                f.write(text)
+                f.truncate()
 
 
 def qos_yaml(profiles: list[dict]) -> str:

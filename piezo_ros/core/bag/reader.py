@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 from mcap.reader import make_reader
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from piezo_ros.core.bag.errors import BagError
 
@@ -236,3 +238,32 @@ def read_topic(bag: str | Path, topic: str) -> TopicData:
     order = np.argsort(np.asarray(times, dtype=np.int64), kind='stable')
     return TopicData(name, np.asarray(times, dtype=np.int64)[order],
                      np.asarray(values, dtype=float)[order])
+
+
+def intact_records(path: Path, skipped: list[str], cut: list[str]):
+    """(record, end offset) of each record of path that can be trusted, the records of each
+    chunk whose CRC holds included; a line for each damaged chunk goes into skipped, one for
+    a cut end into cut."""
+    with open(path, 'rb') as stream:
+        records = StreamReader(stream, emit_chunks=True).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            # the cut end of a killed writer's file: McapError, EOFError, struct.error ...
+            except Exception as exc:
+                cut.append(f'{path.name}: ends at byte {stream.tell()} ({exc})')
+                return
+            if isinstance(record, Chunk):
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception as exc:  # CRC, zstd (ZstdError) or lz4: this chunk only
+                    skipped.append(f'{path.name}: chunk of {record.message_start_time}-'
+                                   f'{record.message_end_time} ns skipped '
+                                   f'({type(exc).__name__}: {exc})')
+                    continue
+                for r in inner:
+                    yield r, stream.tell()
+            else:
+                yield record, stream.tell()

@@ -4,10 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Metadata, Schema
 
-from piezo_ros.core.bag.reader import source_files
+from piezo_ros.core.bag.reader import intact_records, source_files
 from piezo_ros.core.bag.writer import BagWriter
 
 
@@ -50,29 +49,8 @@ def recover_bag(src: str | Path, dst: str | Path, compression: str = 'zstd') -> 
 def _copy_file(path: Path, writer: BagWriter, out: Recovery) -> None:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    with open(path, 'rb') as stream:
-        records = StreamReader(stream, emit_chunks=True).records
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                return
-            # the cut end of a killed writer's file: McapError, EOFError, struct.error ...
-            except Exception as exc:
-                out.cut.append(f'{path.name}: ends at byte {stream.tell()} ({exc})')
-                return
-            if isinstance(record, Chunk):
-                try:
-                    inner = breakup_chunk(record, validate_crc=True)
-                except Exception as exc:  # CRC, zstd (ZstdError) or lz4: this chunk only
-                    out.skipped.append(f'{path.name}: chunk of {record.message_start_time}-'
-                                       f'{record.message_end_time} ns skipped '
-                                       f'({type(exc).__name__}: {exc})')
-                    continue
-                for r in inner:
-                    _copy(r, schemas, channels, writer)
-            else:
-                _copy(record, schemas, channels, writer)
+    for record, _end in intact_records(path, out.skipped, out.cut):
+        _copy(record, schemas, channels, writer)
 
 
 def _copy(record, schemas: dict[int, Schema], channels: dict[int, Channel],

@@ -1,14 +1,17 @@
 """Write rosbag2 bags in MCAP storage: chunked, compressed, indexed, split without loss."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from types import TracebackType
 
 import yaml
+from mcap.records import Channel, Message
 from mcap.writer import CompressionType, Writer
 
 from piezo_ros.core.bag.errors import BagError
 from piezo_ros.core.bag.metadata import ROS_DISTRO, BagInfo, FileInfo, TopicInfo
+from piezo_ros.core.bag.reader import intact_records
 
 COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                'none': CompressionType.NONE}
@@ -154,13 +157,49 @@ class BagWriter:
         self._info.write(self.path)
 
     def close(self) -> None:
-        """Finish the last file (summary and indexes) and write metadata.yaml; idempotent."""
+        """Finish the last file (summary and indexes) and write metadata.yaml; idempotent
+        (and nothing more after `salvage`)."""
         if self._closed or self._writer is None:
             self._closed = True
             return
         self._closed = True
         self._finish_file()
         self._info.write(self.path)
+
+    def salvage(self) -> None:
+        """After a failed write to the disk (a full disk): make metadata.yaml say what is
+        on disk, and stop. The last file is cut after its last intact record (which also
+        frees the space of the partial chunk) and every file is recounted from its intact
+        chunks; the bag is then as a kill would leave it, but described truly."""
+        self._closed = True
+        try:
+            self._stream.close()
+        except OSError:
+            pass  # the buffered tail could not go out either: it is not on disk
+        for info in self._info.files:
+            info.message_count, info.start_ns, info.end_ns = 0, 0, 0
+        for topic in self._info.topics.values():
+            topic.message_count = 0
+        for info in self._info.files:
+            path = self.path / info.path
+            channels: dict[int, str] = {}
+            end = 0
+            for record, offset in intact_records(path, [], []):
+                end = offset
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    topic = self._info.topics.get(channels[record.channel_id])
+                    if topic is not None:
+                        topic.message_count += 1
+                    if not info.message_count:
+                        info.start_ns = info.end_ns = record.log_time
+                    info.start_ns = min(info.start_ns, record.log_time)
+                    info.end_ns = max(info.end_ns, record.log_time)
+                    info.message_count += 1
+            if info is self._info.files[-1]:
+                os.truncate(path, end)
+        self._info.write(self.path, in_place_if_full=True)
 
     def _require_open(self) -> Writer:
         if self._writer is None or self._closed:
