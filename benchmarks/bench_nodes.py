@@ -45,7 +45,7 @@ def _diagnostics(probe: Probe) -> list[dict]:
 
 
 def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
-                 topic: str = 'displacement', msg_type=Float64) -> dict:
+                 topic: str = 'displacement', msg_type=Float64, qos=1000) -> dict:
     """The stage's ticks as seen on `topic` by a probe in another process; extra: more
     stage parameters."""
     proc = start('piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}', '-p',
@@ -55,7 +55,7 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
     try:
         probe.node.create_subscription(msg_type, topic, lambda _m, info: received.append(
             (time.monotonic_ns(), info['source_timestamp'], info['publication_sequence_number'])),
-            1000)
+            qos)
         diag = _diagnostics(probe)
         probe.spin_until(lambda: len(received) > 10 and len(diag) > 1, 30.0, 'the stage')
         first = len(diag)
