@@ -397,3 +397,23 @@ def test_a_kill_under_a_load_that_outruns_the_writer_loses_at_most_the_flush_int
     if len(recovered) < len(sent):  # what was lost came in within the last flush interval
         assert killed_ns - sent[len(recovered)] <= (0.5 + 0.1) * 1e9
     assert bag.waited_s > 0.3  # the producer was held back, the backlog did not grow
+
+
+def test_a_best_effort_publisher_is_recorded(tmp_path):
+    from rclpy.qos import qos_profile_sensor_data
+    bag = tmp_path / 'sensor'
+    with graph() as g:
+        rec = recorder(g, bag, topics=['sensor'])
+        node = g.add(Node('sensor', context=g.context))
+        pub = node.create_publisher(Float64, 'sensor', qos_profile_sensor_data)
+        g.wait_for(lambda: '/sensor' in rec.recording and pub.get_subscription_count() > 0,
+                   what='the recorder matching a best-effort publisher')
+        for i in range(200):
+            pub.publish(Float64(data=float(i)))
+            g.executor.spin_once(timeout_sec=0.0)
+        g.wait_for(lambda: rec.received.get('/sensor', 0) == 200, what='200 messages')
+        rec.close()
+    values = [m.data for _, m in rosbags_messages(bag)['/sensor']]
+    assert values == [float(i) for i in range(200)]
+    assert 'reliability: 2' in meta(bag)['topics_with_message_count'][0]['topic_metadata'][
+        'offered_qos_profiles']  # offered best effort, as recorded
