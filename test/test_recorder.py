@@ -417,3 +417,18 @@ def test_a_best_effort_publisher_is_recorded(tmp_path):
     assert values == [float(i) for i in range(200)]
     assert 'reliability: 2' in meta(bag)['topics_with_message_count'][0]['topic_metadata'][
         'offered_qos_profiles']  # offered best effort, as recorded
+
+
+def test_a_best_effort_publisher_joining_a_reliable_recording_is_not_silent(tmp_path):
+    """Known gap (see the README): its messages are not recorded, so the recorder says so and
+    exits 1, instead of a bag that looks complete."""
+    from rclpy.qos import qos_profile_sensor_data
+    with graph() as g:
+        rec = recorder(g, tmp_path / 'mixed', topics=['mixed'])
+        node = g.add(Node('mixed', context=g.context))
+        node.create_publisher(Float64, 'mixed', KEEP_ALL)
+        g.wait_for(lambda: '/mixed' in rec.recording, what='a reliable recording')
+        node.create_publisher(Float64, 'mixed', qos_profile_sensor_data)
+        g.wait_for(lambda: '/mixed' in rec.unmatched, what='the best-effort publisher noticed')
+        rec.close()
+    assert rec.exit_status == 1

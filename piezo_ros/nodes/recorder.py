@@ -103,6 +103,8 @@ class RecorderNode(Node):
         writer.open()  # BagError (existing path, ...) ends start-up with its message
         self._writer = BackgroundWriter(writer, self._p['flush_interval_s'])
         self._subs: dict[str, Any] = {}
+        self._reliable: set[str] = set()  # topics subscribed reliably
+        self._unmatched: set[str] = set()  # ... that a best-effort publisher joined later
         self._skipped: set[str] = set()
         self._received: dict[str, int] = {}
         self._param_clients = {name: AsyncParameterClient(self, name)
@@ -134,6 +136,11 @@ class RecorderNode(Node):
     def provenance(self) -> set[str]:
         """Nodes whose parameters are in the bag."""
         return set(self._provenance_stored)
+
+    @property
+    def unmatched(self) -> set[str]:
+        """Topics with a publisher the recorder cannot hear (best effort joining reliable)."""
+        return set(self._unmatched)
 
     @property
     def recording(self) -> set[str]:
@@ -192,6 +199,17 @@ class RecorderNode(Node):
             wanted = topic in self._wanted or (self._p['all_topics'] and '/_' not in topic)
             if wanted and topic not in self._subs and topic not in self._skipped:
                 self._subscribe(topic, types[0])
+            elif topic in self._reliable and topic not in self._unmatched and any(
+                    p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                    for p in self.get_publishers_info_by_topic(topic)):
+                # a reliable reader cannot match it; switching readers would lose or double
+                # messages, and rclpy 7.1 gives no publisher ids to tell them apart
+                self._unmatched.add(topic)
+                self.exit_status = 1
+                self.get_logger().error(
+                    f'a best-effort publisher joined {topic}, which is recorded reliably: '
+                    'its messages are NOT recorded. Restart the recorder to record both '
+                    '(it then subscribes best effort)')
         for name in list(self._provenance_pending):
             if self._param_clients[name].services_are_ready():
                 self._provenance_pending.discard(name)
@@ -228,6 +246,8 @@ class RecorderNode(Node):
             msg_class, topic, lambda data: self._on_message(topic, holder['sub'], data), qos,
             raw=True)
         self._subs[topic] = holder['sub']
+        if qos.reliability == ReliabilityPolicy.RELIABLE:
+            self._reliable.add(topic)
         self.get_logger().info(f'recording {topic} ({msgtype})')
 
     def _on_message(self, topic: str, sub, data: bytes) -> None:
