@@ -114,6 +114,7 @@ class BoucWen:
         self._minus_c_away = -self._c_away
         self._minus_dc = self._c_away - self._c_towards
         self._beta, self._gamma = beta, gamma
+        self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.alpha_d.shape)
@@ -124,9 +125,7 @@ class BoucWen:
     def update(self, state: np.ndarray, du: np.ndarray) -> np.ndarray:
         state, du = np.asarray(state, float), np.asarray(du, float)
         if state.shape == du.shape == (1,):  # one joint: plain floats are 7x faster
-            return np.array([hysteresis_update(float(state[0]), float(du[0]),
-                                               float(self.alpha_d[0]), float(self._beta[0]),
-                                               float(self._gamma[0]))])
+            return np.array([hysteresis_update(float(state[0]), float(du[0]), *self._one)])
         if self._fast:
             return self._update_fast(state, du)
         return self._update_series(state, du)

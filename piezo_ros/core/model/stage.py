@@ -124,11 +124,11 @@ class PiezoStage:
 
     def apply(self, u: ArrayLike) -> None:
         """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
-        u = np.asarray(u, float)
+        u = np.array(u, float)  # a copy: the caller's array stays the caller's
         if u.shape != self.u.shape:
-            u = np.broadcast_to(u, self.u.shape)
+            u = np.broadcast_to(u, self.u.shape).copy()
         self.z = self._hysteresis.update(self.z, u - self.u)
-        self.u = u.copy()
+        self.u = u
 
     def advance(self, steps: int = 1) -> None:
         """Advance by steps * dt with the voltages held (exact for any count)."""
