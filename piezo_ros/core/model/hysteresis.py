@@ -110,9 +110,7 @@ class BoucWen:
         self._fast = bool(np.all(self._c_towards > 0.0) and np.all(self._c_away > 0.0)
                           and np.all(np.isfinite(self._y_inf_towards))
                           and np.all(np.isfinite(self._y_inf_away)))
-        # towards the zero instead of away from it: what to add to the decay rate
-        self._minus_c_away = -self._c_away
-        self._minus_dc = self._c_away - self._c_towards
+        self._minus_c_away, self._minus_c_towards = -self._c_away, -self._c_towards
         self._beta, self._gamma = beta, gamma
         self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
 
@@ -134,7 +132,8 @@ class BoucWen:
         s = np.copysign(1.0, du)  # w = 0 leaves y = s z, and s * y = z, exactly
         y = s * z
         towards = y < 0.0
-        minus_c = self._minus_c_away + towards * self._minus_dc
+        # chosen, not c_away plus a difference: that would round a tiny beta - gamma to 0
+        minus_c = np.where(towards, self._minus_c_towards, self._minus_c_away)
         y_new = y - (self._y_inf_away + towards * self._dy_inf - y) * np.expm1(
             minus_c * np.abs(du))
         crossed = towards & (y_new > 0.0)

@@ -1,0 +1,95 @@
+"""PID for a nanopositioner, vectorised over joints.
+
+Derivative on the measurement (a step of the target gives no kick), filtered by a first
+order lag; the output clamped to the voltage limits and, optionally, slew-rate limited;
+the integrator frozen while the output is held at a limit in the direction the error
+pushes (conditional integration), so it does not wind up; `track` makes a switch from
+another source of voltage bumpless.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from piezo_ros.core.model.params import ParameterError
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Gains in SI units: the output is volts, the error metres. The defaults suit Table 1
+    at 1 kHz: 3 V per µm, and an integral zero at ki / kp = 73 rad/s on the stage's slow
+    pole; a 20 µm step overshoots about 4 % and settles to 0.01 % in about 110 ms.
+
+    Attributes:
+        kp: Proportional gain [V/m].
+        ki: Integral gain [V/(m s)].
+        kd: Derivative gain [V s/m].
+        derivative_filter_s: Time constant of the derivative's first-order filter [s].
+        slew_v_per_s: Largest change of the output per second [V/s]; inf = none.
+    """
+
+    kp: float = 3.0e6
+    ki: float = 2.2e8
+    kd: float = 0.0
+    derivative_filter_s: float = 1e-3
+    slew_v_per_s: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ('kp', 'ki', 'kd', 'derivative_filter_s'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and 0.0 <= value <= 1e15):
+                raise ParameterError(f'{name} must be a finite number in [0, 1e15], got '
+                                     f'{value!r}')
+        if not (self.slew_v_per_s > 0.0) or math.isnan(self.slew_v_per_s):
+            raise ParameterError(f'slew_v_per_s must be > 0 (inf: none), got '
+                                 f'{self.slew_v_per_s}')
+
+
+class Pid:
+    """One PID per joint; `update` once per control period."""
+
+    def __init__(self, gains: PidGains, voltage_min: np.ndarray, voltage_max: np.ndarray) -> None:
+        self.gains = gains
+        self.voltage_min = np.asarray(voltage_min, float)
+        self.voltage_max = np.asarray(voltage_max, float)
+        n = self.voltage_min.size
+        self.integral = np.zeros(n)  # the integrator's contribution [V]
+        self._derivative = np.zeros(n)
+        self._last_measurement: np.ndarray | None = None
+        self.u = np.zeros(n)
+        self.saturated = np.zeros(n, bool)
+
+    def track(self, u: np.ndarray, feedforward: np.ndarray | float = 0.0,
+              error: np.ndarray | float = 0.0) -> None:
+        """Make the next output continue from u (bumpless switch): the integrator takes
+        up what the feedforward and the proportional part do not give."""
+        self.u = np.array(np.broadcast_to(u, self.u.shape), float)
+        self.integral = self.u - feedforward - self.gains.kp * np.asarray(error, float)
+        self._derivative[:] = 0.0
+        self._last_measurement = None
+
+    def update(self, target: np.ndarray, measurement: np.ndarray, dt_s: float,
+               feedforward: np.ndarray | float = 0.0) -> np.ndarray:
+        """The voltages for the next period."""
+        g = self.gains
+        error = np.asarray(target, float) - measurement
+        if self._last_measurement is not None and g.kd:
+            rate = -(measurement - self._last_measurement) / dt_s
+            alpha = dt_s / (g.derivative_filter_s + dt_s)
+            self._derivative += alpha * (g.kd * rate - self._derivative)
+        self._last_measurement = np.array(measurement, float)
+        candidate = self.integral + g.ki * error * dt_s
+        raw = feedforward + g.kp * error + candidate + self._derivative
+        u = np.clip(raw, self.voltage_min, self.voltage_max)
+        if math.isfinite(g.slew_v_per_s):
+            step = g.slew_v_per_s * dt_s
+            u = np.clip(u, self.u - step, self.u + step)
+        # integrate only where the output is free to follow, or the error pulls it back
+        held = ((u < raw) & (error > 0.0)) | ((u > raw) & (error < 0.0))
+        self.integral = np.where(held, self.integral, candidate)
+        self.saturated = u != raw
+        self.u = u
+        return u.copy()

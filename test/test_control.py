@@ -1,0 +1,153 @@
+"""The control library: exact inverse, feedforward, PID, against independent references."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from reference import reference_held, reference_hysteresis
+
+from piezo_ros.core import ParameterError, PiezoStage, StageParams
+from piezo_ros.core.control import (InverseHysteresis, Pid, PidGains, RoundedTriangle,
+                                    feedforward, monotonicity)
+
+TABLE1 = StageParams()
+MISMATCHED = TABLE1.with_values(alpha=TABLE1.alpha * 1.1, beta=TABLE1.beta * 0.8,
+                                gamma=TABLE1.gamma * 0.8)
+SPAN = 60e-6
+
+
+@st.composite
+def invertible(draw) -> StageParams:
+    beta = draw(st.floats(1e-4, 0.2))
+    p = StageParams(d=draw(st.floats(1e-8, 1e-5)), alpha=draw(st.floats(0.0, 2.0)), beta=beta,
+                    gamma=draw(st.floats(-beta, beta)))
+    assume(monotonicity(p) < 0.95)
+    return p
+
+
+@st.composite
+def paths(draw) -> np.ndarray:
+    """Quasi-static targets with reversals and steps, in metres."""
+    # held, or moving by at least 1 µV: the Radau reference fails on denormal intervals
+    volt = st.one_of(st.just(0.0), st.floats(1e-6, 20.0), st.floats(-20.0, -1e-6))
+    steps = draw(st.lists(volt, min_size=2, max_size=80))
+    jumps = draw(st.lists(st.tuples(st.integers(0, 79), volt.map(lambda v: 3.0 * v)),
+                          max_size=4))
+    volts = np.cumsum(steps)
+    for i, jump in jumps:
+        volts[min(i, volts.size - 1):] += jump
+    return volts
+
+
+@settings(max_examples=200, deadline=None)
+@given(invertible(), paths())
+def test_the_inverse_is_exact(p, volts):
+    """The forward model (integrated independently, Radau along u) on the inverse's
+    voltages gives back the target path to 1e-12 of its range."""
+    target = p.d * volts * 0.5  # a path the stage can follow
+    assume(np.ptp(target) > 0.0)
+    inverse = InverseHysteresis([p])
+    u = inverse.path(target)
+    z = reference_hysteresis(u, p)
+    assert np.max(np.abs(p.d * u - z - target)) <= 1e-8 * np.ptp(target) + 1e-20
+    from piezo_ros.core.model.stage import bouc_wen
+    closed = p.d * u - bouc_wen([p]).path(u[:, None], np.zeros(1), np.zeros(1))[:, 0]
+    assert np.max(np.abs(closed - target)) <= 1e-12 * np.ptp(target) + 1e-21
+
+
+def test_a_compensator_that_breaks_monotonicity_is_refused():
+    with pytest.raises(ParameterError, match=r'2 alpha beta / \(beta \+ gamma\) = 2 >= 1'):
+        InverseHysteresis([StageParams(alpha=1.0, beta=0.05, gamma=0.0)])
+    assert monotonicity(TABLE1) == pytest.approx(0.4, abs=0.01)
+
+
+def rms_and_max_percent(f_hz: float, corner_s: float, dt: float, compensator: StageParams,
+                        gains: PidGains | None) -> tuple[float, float]:
+    """Offline: the plant (Table 1) driven by feedforward from the compensator, plus PID on
+    the measured x if gains are given; errors after the first period, in % of the span."""
+    ref = RoundedTriangle(SPAN, f_hz, corner_s)
+    n = int(round(3.0 / f_hz / dt))
+    t = np.arange(n) * dt
+    ff = feedforward(ref.sample, t, dt, [compensator])[:, 0]
+    r = ref.sample(t)[0]
+    if gains is None:
+        x = reference_held(ff, dt, TABLE1)  # independent: LSODA on the held voltages
+    else:
+        stage, pid, x = PiezoStage(TABLE1, dt), Pid(gains, [-30.0], [150.0]), np.empty(n)
+        for k in range(n):
+            x[k] = stage.x[0]
+            stage.apply(pid.update(r[k], stage.x, dt, ff[k]))
+            stage.advance()
+    e = (x - r)[int(round(1.0 / f_hz / dt)):]
+    return 100.0 * math.sqrt(np.mean(e ** 2)) / SPAN, 100.0 * np.max(np.abs(e)) / SPAN
+
+
+@pytest.mark.parametrize('f_hz, corner_s', [(1.0, 0.05), (10.0, 0.01)])
+def test_nominal_feedforward_tracks_to_a_hundredth_of_a_percent(f_hz, corner_s):
+    rms, _ = rms_and_max_percent(f_hz, corner_s, 1e-3, TABLE1, None)
+    assert rms <= 0.01
+
+
+@pytest.mark.parametrize('f_hz, corner_s, bound', [(1.0, 0.05, 0.5), (10.0, 0.01, 2.0)])
+def test_mismatched_feedforward_plus_pid(f_hz, corner_s, bound):
+    rms, _ = rms_and_max_percent(f_hz, corner_s, 1e-3, MISMATCHED, PidGains())
+    alone, _ = rms_and_max_percent(f_hz, corner_s, 1e-3, MISMATCHED, None)
+    assert rms <= bound and rms < alone / 3.0  # the loop corrects the model's error
+
+
+def closed_loop(targets: np.ndarray, gains: PidGains, dt: float = 1e-3) -> np.ndarray:
+    stage, pid, x = PiezoStage(TABLE1, dt), Pid(gains, [-30.0], [150.0]), []
+    for r in targets:
+        x.append(stage.x[0])
+        stage.apply(pid.update(r, stage.x, dt))
+        stage.advance()
+    return np.array(x)
+
+
+def test_a_held_target_settles_within_a_hundredth_of_a_percent():
+    x = closed_loop(np.full(300, 20e-6), PidGains())
+    assert np.all(np.abs(x[150:] - 20e-6) <= 1e-4 * 20e-6)  # from 150 ms on
+    assert x.max() <= 20e-6 * 1.05  # overshoot under 5 %
+
+
+def test_anti_windup_recovers_quickly_from_a_target_out_of_reach():
+    """1 s at a target the voltage limit cannot reach, then back to 30 µm. The integrator
+    stays within the voltage range (a free one would hold 2.2e8 * 370 µm * 1 s = 81 kV), so
+    the way back takes the stage's own time (14 ms time constant from 130 µm), no more."""
+    dt, stage, pid = 1e-3, PiezoStage(TABLE1, 1e-3), Pid(PidGains(), [-30.0], [150.0])
+    x = []
+    for k, r in enumerate(np.concatenate([np.full(1000, 500e-6), np.full(500, 30e-6)])):
+        x.append(stage.x[0])
+        stage.apply(pid.update(r, stage.x, dt))
+        stage.advance()
+        if k == 999:
+            assert pid.saturated[0] and abs(pid.integral[0]) <= 180.0
+    back = np.flatnonzero(np.abs(np.array(x[1000:]) - 30e-6) <= 0.01 * 30e-6)
+    assert back.size and back[0] < 100  # ms; ln(100 µm / 0.3 µm) * 14 ms = 81 ms
+
+
+def test_switching_to_the_pid_is_bumpless():
+    pid = Pid(PidGains(), [-30.0], [150.0])
+    pid.track(np.array([42.0]), feedforward=10.0, error=1e-6)
+    u = pid.update(np.array([1e-6]), np.array([0.0]), 1e-3, feedforward=10.0)
+    assert u[0] == pytest.approx(42.0 + PidGains().ki * 1e-6 * 1e-3, abs=1e-9)
+
+
+@pytest.mark.parametrize('bad', [{'kp': math.nan}, {'ki': math.inf}, {'kd': -1.0},
+                                 {'kp': 1e308}, {'slew_v_per_s': 0.0}, {'kp': True}])
+def test_bad_gains_are_refused(bad):
+    with pytest.raises(ParameterError):
+        PidGains(**bad)
+
+
+def test_rounded_triangle_derivatives_are_its_own():
+    ref = RoundedTriangle(SPAN, 2.0, 0.03)
+    t = np.linspace(0.0, 1.0, 400_001)
+    x, v, a = ref.sample(t)
+    h = t[1] - t[0]
+    assert np.max(np.abs(np.gradient(x, h) - v)) <= 1e-3 * np.max(np.abs(v))
+    assert np.max(np.abs(np.gradient(v, h) - a)) <= 1e-3 * np.max(np.abs(a))
+    assert np.max(np.abs(np.diff(a))) <= 1e-3 * np.max(np.abs(a))  # continuous acceleration
