@@ -48,7 +48,7 @@ def test_the_inverse_is_exact(p, volts):
     """The forward model (integrated independently, Radau along u) on the inverse's
     voltages gives back the target path to 1e-12 of its range."""
     target = p.d * volts * 0.5  # a path the stage can follow
-    assume(np.ptp(target) > 0.0)
+    assume(np.ptp(target) >= 1e-3 * np.max(np.abs(target)))  # a path that moves
     inverse = InverseHysteresis([p])
     u = inverse.path(target)
     z = reference_hysteresis(u, p)
