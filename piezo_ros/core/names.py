@@ -10,6 +10,7 @@ CONTROLLER_NODE = 'piezo_controller'
 VOLTAGE = 'voltage'                     # std_msgs/Float64 [V], every joint
 VOLTAGE_COMMANDS = 'voltage_commands'   # std_msgs/Float64MultiArray [V], one per joint
 JOINT_COMMANDS = 'joint_commands'       # sensor_msgs/JointState by name, effort [V]
+POSITION = 'position'                   # std_msgs/Float64 [m], every joint, servo mode
 # stage outputs
 JOINT_STATES = 'joint_states'           # sensor_msgs/JointState each tick
 APPLIED_COMMANDS = 'applied_commands'   # sensor_msgs/JointState on each applied command

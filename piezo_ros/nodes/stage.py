@@ -1,7 +1,9 @@
 """The stage node: voltages in, one stamped joint_states message out per tick."""
 from __future__ import annotations
 
+import math
 from array import array
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,8 +17,11 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
+from piezo_ros.core.control.inverse import check_invertible
+from piezo_ros.core.control.pid import PidGains
+from piezo_ros.core.control.servo import SensorModel, Servo
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
-from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
+from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
                                          StageParams, check_finite_model, joint_limits,
                                          joint_params,
                                          validate_joint_names, validate_rate)
@@ -48,6 +53,24 @@ PARAMETERS = (
     ('voltage_min', -30.0, _dynamic('lowest voltage the amplifier applies [V]')),
     ('voltage_max', 150.0, _dynamic('highest voltage the amplifier applies [V]')),
 )
+_GAINS, _SENSOR = PidGains(), SensorModel()
+SERVO = (
+    ('servo', False, describe('close the loop on the position sensor: targets from position '
+                              'and joint_commands position [m]; voltage commands refused')),
+    ('feedforward', True, describe('servo: add the inverse hysteresis of the compensator')),
+    ('kp', _GAINS.kp, describe('servo: proportional gain [V/m]')),
+    ('ki', _GAINS.ki, describe('servo: integral gain [V/(m s)]')),
+    ('kd', _GAINS.kd, describe('servo: derivative gain [V s/m], on the measurement')),
+    ('derivative_filter_s', _GAINS.derivative_filter_s,
+     describe('servo: time constant of the derivative filter [s]')),
+    ('slew_v_per_s', 1.0e12, describe('servo: largest output change [V/s]; 1.0e12 = none')),
+    ('sensor_noise_rms_m', 0.0, describe('white noise on the sensor reading [m], 0 = none')),
+    ('sensor_resolution_m', 0.0, describe('sensor quantisation step [m], 0 = none')),
+    ('sensor_bandwidth_hz', 0.0, describe('sensor first-order bandwidth [Hz], 0 = none')),
+    ('sensor_seed', 0, describe('seed of the sensor noise')),
+) + tuple((f'compensator_{n}', getattr(_DEFAULTS, n), _dynamic(
+    f'servo: the compensator\'s model, {n} (Table 1, as the plant, unless set)'))
+    for n in PHYSICAL)
 OUTPUTS = (names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT, names.HYSTERESIS,
            names.APPLIED_VOLTAGE)
 DEFAULT_OUTPUTS = [names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT]
@@ -71,13 +94,35 @@ APPLIED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _check(values: dict[str, Any], joint_names: list[str]):
-    """Validate a full parameter set: (per-joint params, rate, (voltage_min, voltage_max));
-    raises ParameterError with the reason."""
+@dataclass(frozen=True)
+class Config:
+    """A checked parameter set of the stage."""
+
+    params: tuple[StageParams, ...]
+    rate_hz: float
+    limits: tuple[list[float], list[float]]
+    servo: bool
+    feedforward: bool
+    gains: PidGains
+    sensor: SensorModel
+    compensator: tuple[StageParams, ...]
+
+
+def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
+    """Validate a full parameter set; raises ParameterError with the reason."""
     params, rate_hz = joint_params(values, joint_names), validate_rate(values['rate_hz'])
     limits = joint_limits(values, len(joint_names))
     check_finite_model(params, joint_names, *limits, 1.0 / rate_hz)
-    return params, rate_hz, limits
+    compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL}, joint_names)
+    check_invertible(compensator)
+    slew = values['slew_v_per_s']
+    gains = PidGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
+                     derivative_filter_s=values['derivative_filter_s'],
+                     slew_v_per_s=math.inf if slew >= 1.0e12 else slew)
+    sensor = SensorModel(values['sensor_noise_rms_m'], values['sensor_resolution_m'],
+                         values['sensor_bandwidth_hz'], values['sensor_seed'])
+    return Config(params, rate_hz, limits, bool(values['servo']), bool(values['feedforward']),
+                  gains, sensor, compensator)
 
 
 def _doubles(values: np.ndarray) -> array:
@@ -103,9 +148,11 @@ class PiezoStageNode(Node):
         if unknown:
             raise ParameterError(f'outputs: unknown {sorted(unknown)}; choose from {OUTPUTS}')
         declare(self, [REALTIME])
-        params, rate_hz, limits = _check(declare(self, PARAMETERS), self._joints)
-        self._filter = CommandFilter(self._joints, *limits)
-        self._runner = StageRunner(PiezoStage(params), _period_ns(rate_hz))
+        config = _check(declare(self, PARAMETERS + SERVO), self._joints)
+        rate_hz = config.rate_hz
+        self._filter = CommandFilter(self._joints, *config.limits)
+        self._runner = StageRunner(PiezoStage(config.params), _period_ns(rate_hz))
+        self._index = {name: i for i, name in enumerate(self._joints)}
         out = set(fixed['outputs'])
         self._pub_states = self._publisher(out, JointState, names.JOINT_STATES, 10)
         self._pub_applied = self._publisher(out, JointState, names.APPLIED_COMMANDS, APPLIED_QOS)
@@ -123,13 +170,16 @@ class PiezoStageNode(Node):
             self.create_subscription(Float64MultiArray, names.VOLTAGE_COMMANDS,
                                      self._on_voltage_commands, COMMAND_DEPTH),
             self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_joint_commands,
-                                     COMMAND_DEPTH)]
+                                     COMMAND_DEPTH),
+            self.create_subscription(Float64, names.POSITION, self._on_position, COMMAND_DEPTH)]
         self.create_service(Trigger, names.RESET, self._on_reset)
-        guard(self, [name for name, _, _ in PARAMETERS], lambda v: _check(v, self._joints))
+        guard(self, [name for name, _, _ in PARAMETERS + SERVO],
+              lambda v: _check(v, self._joints))
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._ticks = self._late_ticks = 0
         self._published_ns: int | None = None
         self._timer = self._start_timer(rate_hz)
+        self._configure_servo(config)
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _publisher(self, wanted: set[str], msg_type, topic: str, qos):
@@ -199,9 +249,43 @@ class PiezoStageNode(Node):
     def _on_joint_commands(self, msg: JointState) -> None:
         now = self.get_clock().now().nanoseconds
         for m in (msg, *queued(self._subs[2])):
-            self._command(self._filter.by_name(m.name, np.asarray(m.effort, float)), now)
+            if self._runner.servo is not None and len(m.position) and not len(m.effort):
+                self._target(m.name, np.asarray(m.position, float), now)
+            else:
+                self._command(self._filter.by_name(m.name, np.asarray(m.effort, float)), now)
+
+    def _on_position(self, msg: Float64) -> None:
+        now = self.get_clock().now().nanoseconds
+        for m in (msg, *queued(self._subs[3])):
+            self._target(self._joints, np.full(len(self._joints), m.data), now)
+
+    def _target(self, joint_names, position: np.ndarray, now_ns: int) -> None:
+        """A position target [m] by joint name, in servo mode."""
+        reason = ''
+        if self._runner.servo is None:
+            reason = 'position targets need servo:=true'
+        elif len(joint_names) != position.size:
+            reason = f'{len(joint_names)} names but {position.size} positions'
+        elif not np.all(np.isfinite(position)):
+            reason = 'a non-finite position target'
+        elif any(n not in self._index for n in joint_names):
+            reason = f'unknown joint(s) in {list(joint_names)}'
+        elif np.any(np.abs(position) > 1.0):
+            reason = f'a position target beyond 1 m: {position.tolist()}'
+        if reason:
+            self._filter.counts['bad_target'] += 1
+            self.get_logger().warning(f'rejected target: {reason}', throttle_duration_sec=1.0)
+            return
+        joints = np.array([self._index[n] for n in joint_names], dtype=int)
+        self._runner.target(now_ns, position, joints)
 
     def _command(self, filtered: Filtered, now_ns: int) -> None:
+        if filtered.verdict is not Verdict.REJECTED and self._runner.servo is not None:
+            self._filter.counts['servo_mode'] += 1
+            self.get_logger().warning('rejected a voltage command: the servo is on (servo:=false '
+                                      'for voltages, or send position targets)',
+                                      throttle_duration_sec=1.0)
+            return
         if filtered.verdict is Verdict.REJECTED:
             self.get_logger().warning(
                 f'rejected command: {filtered.reason} ({self._filter.rejected} rejected so '
@@ -220,17 +304,40 @@ class PiezoStageNode(Node):
 
     def _on_parameters_set(self, parameters: list[Parameter]) -> None:
         changed = {p.name for p in parameters}
-        values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
-        params, rate_hz, limits = _check(values, self._joints)
-        self._filter.set_limits(*limits)
-        self._runner.reconfigure(params, self._filter.voltage_min, self._filter.voltage_max)
-        if 'rate_hz' in changed and _period_ns(rate_hz) != self._runner.period_ns:
-            self._runner.set_period(_period_ns(rate_hz), self.get_clock().now().nanoseconds)
+        values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS + SERVO}
+        config = _check(values, self._joints)
+        self._filter.set_limits(*config.limits)
+        self._runner.reconfigure(config.params, self._filter.voltage_min,
+                                 self._filter.voltage_max)
+        if 'rate_hz' in changed and _period_ns(config.rate_hz) != self._runner.period_ns:
+            self._runner.set_period(_period_ns(config.rate_hz),
+                                    self.get_clock().now().nanoseconds)
             self.destroy_timer(self._timer)
-            self._timer = self._start_timer(rate_hz)
+            self._timer = self._start_timer(config.rate_hz)
+        if changed & {n for n, _, _ in SERVO} or 'rate_hz' in changed or changed & {
+                'voltage_min', 'voltage_max'}:
+            self._configure_servo(config)
         if changed & set(values):
             shown = {n: values[n] for n in sorted(changed & set(values))}
             self.get_logger().info(f'parameters now {shown}')
+
+    def _configure_servo(self, config: Config) -> None:
+        """Open or close the loop, or rebuild the servo with new settings, bumpless: a new
+        servo takes over the held voltages and keeps the target."""
+        if not config.servo:
+            if self._runner.servo is not None:
+                self.get_logger().info('servo off: the last voltages stay applied')
+            self._runner.engage(None)
+            return
+        old = self._runner.servo
+        servo = Servo(config.compensator, config.gains, self._filter.voltage_min,
+                      self._filter.voltage_max, self._runner.period_ns * 1e-9,
+                      config.feedforward, config.sensor)
+        servo.target[:] = old.target if old is not None else self._runner.stage.x
+        self._runner.engage(servo)
+        if old is None:
+            self.get_logger().info('servo on: holding the present position until a target '
+                                   'comes')
 
     def _publish_diagnostics(self) -> None:
         r, f = self._runner, self._filter
@@ -240,6 +347,8 @@ class PiezoStageNode(Node):
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
                   'time_jumps_back': r.time_jumps_back, 'model_time_s': (r.t_ns or 0) * 1e-9,
+                  'servo': r.servo is not None,
+                  'targets_clamped': r.servo.targets_clamped if r.servo is not None else 0,
                   'applied_voltage_v': float(u[0]), 'applied_voltage_min_v': float(u.min()),
                   'applied_voltage_max_v': float(u.max()), 'scheduling': scheduling()}
         ok = not (f.rejected or f.clamped)

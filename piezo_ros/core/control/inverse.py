@@ -69,8 +69,8 @@ class InverseHysteresis:
         """d u - z(u) if the voltage went from the current one to u."""
         return self._d * u - self._model.update(self.z, u - self.u)
 
-    def step(self, y: np.ndarray) -> np.ndarray:
-        """The voltages that bring d u - z(u) to y [m], applied: the state moves on.
+    def solve(self, y: np.ndarray) -> np.ndarray:
+        """The voltages that would bring d u - z(u) to y [m] from the current state.
 
         Raises:
             ArithmeticError: If a root was not found to tolerance (never for valid input:
@@ -101,8 +101,18 @@ class InverseHysteresis:
             raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
                                   f'iterations (residual {np.max(np.abs(g)):.3g} m)')
         self.iterations = max(self.iterations, i)
+        return u
+
+    def apply(self, u: np.ndarray) -> None:
+        """Move the compensator's state with the voltages actually applied."""
+        u = np.broadcast_to(np.asarray(u, float), self.u.shape)
         self.z = self._model.update(self.z, u - self.u)
-        self.u = u
+        self.u = u.copy()
+
+    def step(self, y: np.ndarray) -> np.ndarray:
+        """`solve` for y and `apply` the result: the inverse's own path."""
+        u = self.solve(y)
+        self.apply(u)
         return u.copy()
 
     def path(self, y: np.ndarray) -> np.ndarray:

@@ -3,10 +3,25 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from piezo_ros.core.model.stage import Joints, PiezoStage, StageState
+
+VOLTAGE, TARGET = 'voltage', 'target'
+
+
+class Controller(Protocol):
+    """What the runner needs of a servo (core.control.Servo is one)."""
+
+    target: np.ndarray
+
+    def engage(self, u: np.ndarray, x: np.ndarray) -> None:
+        """Take over from voltages u at positions x without a jump."""
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """The voltages for the next step, from the positions x now."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +55,7 @@ class StageRunner:
 
     def __init__(self, stage: PiezoStage, period_ns: int) -> None:
         self.stage = stage
+        self.servo: Controller | None = None
         self._period_ns = int(period_ns)
         self.stage.configure(dt=self._period_ns * 1e-9)
         self._t_ns: int | None = None
@@ -68,9 +84,24 @@ class StageRunner:
     def command(self, t_ns: int, voltage: np.ndarray, joints: np.ndarray | None = None) -> None:
         """Queue validated voltages received at t_ns, for every joint or for those indexed by
         joints (the others keep theirs); stamps are kept in order."""
+        self._queue(t_ns, (VOLTAGE, np.asarray(voltage, float), joints))
+
+    def target(self, t_ns: int, position: np.ndarray, joints: np.ndarray | None = None) -> None:
+        """Queue servo targets [m] received at t_ns (every joint, or those indexed by joints);
+        the servo samples them at its steps."""
+        self._queue(t_ns, (TARGET, np.asarray(position, float), joints))
+
+    def engage(self, servo: Controller | None) -> None:
+        """Close the loop with servo from the model's time on (bumpless: it takes over the
+        held voltages), or open it (None: the last voltages stay held)."""
+        if servo is not None:
+            servo.engage(self.stage.u, self.stage.x)
+        self.servo = servo
+
+    def _queue(self, t_ns: int, item: tuple) -> None:
         if self._pending and t_ns < self._pending[-1][0]:
             t_ns = self._pending[-1][0]
-        self._pending.append((int(t_ns), np.asarray(voltage, float), joints))
+        self._pending.append((int(t_ns), *item))
 
     @property
     def pending(self) -> int:
@@ -112,7 +143,7 @@ class StageRunner:
         if now_ns < self._t_ns:
             self.time_jumps_back += 1
             self._t_ns = self._origin_ns = int(now_ns)
-            self._pending = deque((min(t, self._t_ns), u, j) for t, u, j in self._pending)
+            self._pending = deque((min(t, self._t_ns), *rest) for t, *rest in self._pending)
             self._apply_due()
             return Advance(0, jumped_back=True)
         period = self._period_ns
@@ -130,6 +161,19 @@ class StageRunner:
         self._period_ns = int(period_ns)
         self.stage.configure(dt=self._period_ns * 1e-9)
 
+    def _do(self, kind: str, values: np.ndarray, joints: np.ndarray | None) -> None:
+        if kind == VOLTAGE:
+            self._apply(values, joints)
+        elif self.servo is not None:
+            if joints is None:
+                self.servo.target[:] = values
+            else:
+                self.servo.target[joints] = values
+
+    def _control(self) -> None:
+        """At a grid point in servo mode: the servo's voltages for the next step."""
+        self._apply(self.servo.step(self.stage.x), None)
+
     def _apply(self, voltage: np.ndarray, joints: np.ndarray | None) -> None:
         if joints is None:
             u = voltage
@@ -144,9 +188,9 @@ class StageRunner:
         its own instant; one stamped t_ns acts from there on, after the sample at t_ns (so
         a sample is never ambiguous, whether the command came before the tick or after)."""
         while self._pending and self._pending[0][0] < t_ns:
-            at_ns, u, joints = self._pending.popleft()
+            at_ns, kind, values, joints = self._pending.popleft()
             self._move_to(at_ns)
-            self._apply(u, joints)
+            self._do(kind, values, joints)
         self._move_to(t_ns)
 
     def _move_to(self, t_ns: int) -> None:
@@ -160,8 +204,15 @@ class StageRunner:
             to = min(t_ns, self._t_ns + period - off)
             self.stage.advance_by((to - self._t_ns) * 1e-9)
             self._t_ns = to
+            if self.servo is not None and (to - self._origin_ns) % period == 0:
+                self._control()
         whole = (t_ns - self._t_ns) // period
-        if whole:
+        if whole and self.servo is not None:  # the servo acts at every step
+            for _ in range(whole):
+                self.stage.advance()
+                self._t_ns += period
+                self._control()
+        elif whole:
             self.stage.advance(whole)
             self._t_ns += whole * period
         if t_ns > self._t_ns:
@@ -170,5 +221,5 @@ class StageRunner:
 
     def _apply_due(self) -> None:
         while self._pending and self._pending[0][0] < self._t_ns:
-            _, u, joints = self._pending.popleft()
-            self._apply(u, joints)
+            _, kind, values, joints = self._pending.popleft()
+            self._do(kind, values, joints)

@@ -1,0 +1,132 @@
+"""The servo a piezo controller runs: sensor, feedforward through the inverse hysteresis, PID.
+
+At each step it reads the position sensor, turns the target into the quasi-static input
+d u - z it needs, inverts the compensator's hysteresis for the feedforward voltage and adds
+the PID's correction. A target the voltage limits cannot reach is clamped to what the
+limits give (and counted); the PID does not wind up there. The references are position
+targets without known derivatives, so there is no inverse dynamics here: the PID takes up
+the stage's lag.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from piezo_ros.core.control.inverse import InverseHysteresis
+from piezo_ros.core.control.pid import Pid, PidGains
+from piezo_ros.core.model.params import ParameterError, StageParams
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """A position sensor: first-order bandwidth, white noise and resolution, all off by
+    default (then the reading is the true x).
+
+    Attributes:
+        noise_rms_m: Standard deviation of white noise on each reading [m]; 0 = none.
+        resolution_m: Quantisation step of the reading [m]; 0 = none.
+        bandwidth_hz: Corner frequency of a first-order lag [Hz]; 0 = none.
+        seed: Seed of the noise (the same readings on every run).
+    """
+
+    noise_rms_m: float = 0.0
+    resolution_m: float = 0.0
+    bandwidth_hz: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ('noise_rms_m', 'resolution_m', 'bandwidth_hz'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value)
+                    and 0.0 <= value <= 1e6):
+                raise ParameterError(f'{name} must be in [0, 1e6], got {value!r}')
+
+
+class Sensor:
+    """Readings of a SensorModel, one per step of dt_s, in order."""
+
+    def __init__(self, model: SensorModel, joints: int, dt_s: float) -> None:
+        self.model = model
+        self._rng = np.random.default_rng(model.seed)
+        self._lag = math.exp(-2.0 * math.pi * model.bandwidth_hz * dt_s) \
+            if model.bandwidth_hz else 0.0
+        self._filtered: np.ndarray | None = None
+        self._joints = joints
+
+    def read(self, x: np.ndarray) -> np.ndarray:
+        """The reading of true positions x [m] (exact discretisation of the lag)."""
+        m = self.model
+        if self._filtered is None or not self._lag:
+            self._filtered = np.array(x, float)
+        else:
+            self._filtered = self._lag * self._filtered + (1.0 - self._lag) * x
+        reading = self._filtered
+        if m.noise_rms_m:
+            reading = reading + self._rng.normal(0.0, m.noise_rms_m, self._joints)
+        if m.resolution_m:
+            reading = np.round(reading / m.resolution_m) * m.resolution_m
+        return reading
+
+
+class Servo:
+    """Position control of every joint at one step rate.
+
+    Args:
+        compensator: The controller's model of each joint (by default the plant's).
+        gains: PID gains.
+        voltage_min, voltage_max: The amplifier's limits, per joint.
+        dt_s: The control period.
+        feedforward: Add the inverse hysteresis's voltage for the target.
+        sensor: The position sensor.
+    """
+
+    def __init__(self, compensator: Sequence[StageParams], gains: PidGains,
+                 voltage_min: np.ndarray, voltage_max: np.ndarray, dt_s: float,
+                 feedforward: bool = True, sensor: SensorModel = SensorModel()) -> None:
+        self.compensator = tuple(compensator)
+        self.inverse = InverseHysteresis(self.compensator)  # refuses a non-invertible model
+        self.pid = Pid(gains, voltage_min, voltage_max)
+        self.voltage_min = np.asarray(voltage_min, float)
+        self.voltage_max = np.asarray(voltage_max, float)
+        self.dt_s = dt_s
+        self.feedforward = feedforward
+        self.sensor = Sensor(sensor, len(self.compensator), dt_s)
+        self.target = np.zeros(len(self.compensator))
+        self.targets_clamped = 0  # steps at which a target was out of reach
+        self.reading = np.zeros(len(self.compensator))
+        self._k = np.array([p.k for p in self.compensator])
+        self._f = np.array([p.f_ext for p in self.compensator])
+
+    def engage(self, u: np.ndarray, x: np.ndarray) -> None:
+        """Take over from voltages u at true positions x, without a jump: the compensator
+        starts from u and the integrator takes up the rest. The target stays where it is."""
+        self.inverse.reset()
+        self.inverse.apply(u)
+        reading = self.sensor.read(x)
+        ff = self._feedforward(self.target) if self.feedforward else 0.0
+        self.pid.track(u, ff, self.target - reading)
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """The voltages for the next step, from the true positions x now."""
+        self.reading = self.sensor.read(x)
+        target = self._reachable(self.target)
+        ff = self._feedforward(target) if self.feedforward else 0.0
+        u = self.pid.update(target, self.reading, self.dt_s, ff)
+        self.inverse.apply(u)
+        return u
+
+    def _feedforward(self, target: np.ndarray) -> np.ndarray:
+        return np.clip(self.inverse.solve(target - self._f / self._k), self.voltage_min,
+                       self.voltage_max)
+
+    def _reachable(self, target: np.ndarray) -> np.ndarray:
+        """The target, clamped to the positions the voltage limits give from here."""
+        lo = self.inverse.output(self.voltage_min) + self._f / self._k
+        hi = self.inverse.output(self.voltage_max) + self._f / self._k
+        clamped = np.clip(target, lo, hi)
+        if not np.array_equal(clamped, target):
+            self.targets_clamped += 1
+        return clamped

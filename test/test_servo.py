@@ -1,0 +1,136 @@
+"""The stage's servo mode over DDS under sim time, against its offline twin."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from test_stage_node import P_NS, T0_NS, set_params, started
+
+from piezo_ros.core import PiezoStage, StageParams
+from piezo_ros.core.control import PidGains
+from piezo_ros.core.control.servo import SensorModel, Servo
+
+GAINS = PidGains(kp=2.5e6, ki=1.8e8)  # not the defaults: ignoring the parameters fails
+SENSOR = SensorModel(noise_rms_m=2e-9, resolution_m=1e-10, bandwidth_hz=2000.0, seed=7)
+SERVO_PARAMS = dict(servo=True, kp=GAINS.kp, ki=GAINS.ki, sensor_noise_rms_m=2e-9,
+                    sensor_resolution_m=1e-10, sensor_bandwidth_hz=2000.0, sensor_seed=7,
+                    compensator_alpha=0.41)
+
+
+def twin(targets: dict[int, float], steps: int) -> np.ndarray:
+    """The offline twin: the same servo on the core's stage, a target given after the
+    control step of the tick it was sent after (it acts from the next step)."""
+    stage = PiezoStage(StageParams(), 1e-3)
+    servo = Servo([StageParams(alpha=0.41)], GAINS, [-30.0], [150.0], 1e-3, True, SENSOR)
+    servo.engage(stage.u, stage.x)
+    x = [stage.x[0]]
+    for k in range(1, steps + 1):
+        stage.advance()
+        x.append(stage.x[0])
+        stage.apply(servo.step(stage.x))
+        if k in targets:
+            servo.target[:] = targets[k]
+    return np.array(x)
+
+
+def run_servo(targets: dict[int, float], steps: int, **overrides):
+    with started(**(SERVO_PARAMS | overrides)) as (g, stage, probe):
+        position = probe.node.create_publisher(Float64, 'position', 10)
+        g.wait_for(lambda: position.get_subscription_count() > 0, what='position matched')
+        for k in range(1, steps + 1):
+            probe.tick(T0_NS + k * P_NS)
+            if k in targets:
+                before = stage.runner.pending
+                position.publish(Float64(data=targets[k]))
+                g.wait_for(lambda: stage.runner.pending > before, what='the target')
+        return probe.states, stage
+
+
+def test_the_servo_under_sim_time_equals_its_offline_twin():
+    targets = {1: 20e-6, 150: 35e-6, 151: 36e-6, 152: 37e-6, 250: 5e-6}
+    states, stage = run_servo(targets, 350)
+    x = np.array(states.position)[:, 0]
+    want = twin(targets, 350)
+    assert np.max(np.abs(x - want)) <= 1e-9 * 37e-6
+    assert abs(x[-1] - 5e-6) <= 0.01 * 5e-6  # and it tracks
+    assert stage.runner.servo.compensator[0].alpha == 0.41
+
+
+def test_a_held_target_settles_within_a_hundredth_of_a_percent():
+    states, _ = run_servo({1: 25e-6}, 300, sensor_noise_rms_m=0.0, sensor_resolution_m=0.0,
+                          sensor_bandwidth_hz=0.0)
+    x = np.array(states.position)[:, 0]
+    assert np.all(np.abs(x[200:] - 25e-6) <= 1e-4 * 25e-6)
+
+
+def test_a_ramp_through_the_nodes_is_tracked():
+    ramp = {k: 10e-6 + 40e-6 * k / 400 for k in range(1, 401)}
+    states, _ = run_servo(ramp, 400, sensor_noise_rms_m=0.0, sensor_resolution_m=0.0,
+                          sensor_bandwidth_hz=0.0)
+    x = np.array(states.position)[:, 0]
+    k = np.arange(len(x))
+    lag_free = 10e-6 + 40e-6 * k / 400
+    assert np.max(np.abs(x[200:] - lag_free[200:])) <= 0.02 * 40e-6
+
+
+def test_switching_the_servo_on_and_off_is_bumpless():
+    with started() as (g, stage, probe):
+        client = AsyncParameterClient(probe.node, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=5.0)
+        probe.command(stage, 50.0)
+        for k in range(1, 201):
+            probe.tick(T0_NS + k * P_NS)
+        assert [r.successful for r in set_params(g, client, servo=True)] == [True]
+        for k in range(201, 221):
+            probe.tick(T0_NS + k * P_NS)
+        u = np.array(probe.states.effort)[:, 0]
+        assert np.max(np.abs(u[200:] - 50.0)) < 0.5  # no jump when the loop closes
+        assert [r.successful for r in set_params(g, client, servo=False)] == [True]
+        held = stage.runner.stage.u[0]
+        probe.tick(T0_NS + 230 * P_NS)
+        assert probe.states.effort[-1][0] == held  # and none when it opens
+
+
+def test_out_of_reach_targets_are_clamped_and_flagged_and_bad_ones_refused():
+    with started(**SERVO_PARAMS) as (g, stage, probe):
+        position = probe.node.create_publisher(Float64, 'position', 10)
+        g.wait_for(lambda: position.get_subscription_count() > 0, what='position matched')
+        probe.send(stage, position, Float64(data=400e-6))  # beyond what 150 V gives
+        for k in range(1, 600):
+            probe.tick(T0_NS + k * P_NS)
+        assert stage.runner.servo.targets_clamped > 0
+        assert probe.states.effort[-1][0] >= 149.0  # at the limit, give or take the noise
+        assert abs(stage.runner.servo.pid.integral[0]) <= 180.0  # no wind-up
+        for bad in (math.nan, math.inf, 2.0):
+            probe.send(stage, position, Float64(data=bad))
+        probe.send(stage, probe.joint_commands, JointState(name=['nope'], position=[1e-6]))
+        probe.send(stage, probe.voltage, Float64(data=10.0))  # a voltage: refused in servo mode
+        assert stage.commands.counts['bad_target'] == 4
+        assert stage.commands.counts['servo_mode'] == 1
+        client = AsyncParameterClient(probe.node, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=5.0)
+        for change, reason in (({'kp': math.nan}, 'kp must be a finite'),
+                               ({'compensator_alpha': 1.5, 'compensator_gamma': 0.0},
+                                'has no unique inverse')):
+            [result] = set_params(g, client, **change)[:1]
+            assert not result.successful and reason in result.reason, result.reason
+
+
+def test_position_targets_need_the_servo():
+    with started() as (g, stage, probe):
+        position = probe.node.create_publisher(Float64, 'position', 10)
+        g.wait_for(lambda: position.get_subscription_count() > 0, what='position matched')
+        probe.send(stage, position, Float64(data=1e-6))
+        assert stage.commands.counts['bad_target'] == 1
+
+
+def test_joint_commands_carry_position_targets_by_name_in_servo_mode():
+    with started(joint_names=['x', 'y'], **SERVO_PARAMS) as (g, stage, probe):
+        probe.send(stage, probe.joint_commands, JointState(name=['y'], position=[12e-6]))
+        for k in range(1, 300):
+            probe.tick(T0_NS + k * P_NS)
+        x = probe.states.position[-1]
+        assert abs(x[0]) < 1e-8 and abs(x[1] - 12e-6) <= 0.01 * 12e-6
