@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from reference import reference_held, reference_hysteresis
 
@@ -44,6 +44,8 @@ def paths(draw) -> np.ndarray:
 
 @settings(max_examples=200, deadline=None)
 @given(invertible(), paths())
+@example(StageParams(d=7.472836782298555e-07, alpha=2.882610767999904e-24, beta=0.0005,
+                     gamma=-0.0004999999999999999), np.array([0.0, 1.0]))  # g == 0 at once
 def test_the_inverse_is_exact(p, volts):
     """The forward model (integrated independently, Radau along u) on the inverse's
     voltages gives back the target path to 1e-12 of its range."""

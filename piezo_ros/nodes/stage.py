@@ -347,7 +347,7 @@ class PiezoStageNode(Node):
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
                   'time_jumps_back': r.time_jumps_back, 'model_time_s': (r.t_ns or 0) * 1e-9,
-                  'servo': r.servo is not None,
+                  'servo': int(r.servo is not None),
                   'targets_clamped': r.servo.targets_clamped if r.servo is not None else 0,
                   'applied_voltage_v': float(u[0]), 'applied_voltage_min_v': float(u.min()),
                   'applied_voltage_max_v': float(u.max()), 'scheduling': scheduling()}

@@ -92,10 +92,11 @@ class InverseHysteresis:
             slope = self._d - (self._ad - self._beta * s * z_new - self._gamma * np.abs(z_new))
             newton = u - g / np.where(slope > 0.0, slope, self._d)
             inside = (newton > lo) & (newton < hi)
-            nxt = np.where(inside, newton, 0.5 * (lo + hi))
-            done = np.abs(nxt - u) <= self._tolerance * (1.0 + np.abs(u))
+            root = g == 0.0  # exactly there: keep it
+            nxt = np.where(root, u, np.where(inside, newton, 0.5 * (lo + hi)))
+            done = root | (np.abs(nxt - u) <= self._tolerance * (1.0 + np.abs(u)))
             u = nxt
-            if np.all(done | (g == 0.0)):
+            if np.all(done):
                 break
         else:
             raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
