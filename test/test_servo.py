@@ -119,12 +119,14 @@ def test_out_of_reach_targets_are_clamped_and_flagged_and_bad_ones_refused():
             assert not result.successful and reason in result.reason, result.reason
 
 
-def test_position_targets_need_the_servo():
+def test_without_the_servo_position_targets_are_not_taken():
+    """They are for a controller node in the graph: the stage does not listen to position,
+    and counts position-only joint_commands as ignored, not as bad voltage commands."""
     with started() as (g, stage, probe):
-        position = probe.node.create_publisher(Float64, 'position', 10)
-        g.wait_for(lambda: position.get_subscription_count() > 0, what='position matched')
-        probe.send(stage, position, Float64(data=1e-6))
-        assert stage.commands.counts['bad_target'] == 1
+        assert probe.node.count_subscribers('position') == 0
+        probe.joint_commands.publish(JointState(name=['piezo'], position=[1e-6]))
+        g.wait_for(lambda: stage.commands.counts['ignored_targets'] == 1, what='ignored')
+        assert stage.commands.rejected == 0 and stage.runner.pending == 0
 
 
 def test_joint_commands_carry_position_targets_by_name_in_servo_mode():

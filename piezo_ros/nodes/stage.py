@@ -170,8 +170,8 @@ class PiezoStageNode(Node):
             self.create_subscription(Float64MultiArray, names.VOLTAGE_COMMANDS,
                                      self._on_voltage_commands, COMMAND_DEPTH),
             self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_joint_commands,
-                                     COMMAND_DEPTH),
-            self.create_subscription(Float64, names.POSITION, self._on_position, COMMAND_DEPTH)]
+                                     COMMAND_DEPTH)]
+        self._position_sub = None  # `position` is listened to in servo mode only
         self.create_service(Trigger, names.RESET, self._on_reset)
         guard(self, [name for name, _, _ in PARAMETERS + SERVO],
               lambda v: _check(v, self._joints))
@@ -249,14 +249,17 @@ class PiezoStageNode(Node):
     def _on_joint_commands(self, msg: JointState) -> None:
         now = self.get_clock().now().nanoseconds
         for m in (msg, *queued(self._subs[2])):
-            if self._runner.servo is not None and len(m.position) and not len(m.effort):
-                self._target(m.name, np.asarray(m.position, float), now)
+            if len(m.position) and not len(m.effort):  # a target, for a servo
+                if self._runner.servo is not None:
+                    self._target(m.name, np.asarray(m.position, float), now)
+                else:  # meant for a controller node in the graph: not a voltage command
+                    self._filter.counts['ignored_targets'] += 1
             else:
                 self._command(self._filter.by_name(m.name, np.asarray(m.effort, float)), now)
 
     def _on_position(self, msg: Float64) -> None:
         now = self.get_clock().now().nanoseconds
-        for m in (msg, *queued(self._subs[3])):
+        for m in (msg, *queued(self._position_sub)):
             self._target(self._joints, np.full(len(self._joints), m.data), now)
 
     def _target(self, joint_names, position: np.ndarray, now_ns: int) -> None:
@@ -328,7 +331,13 @@ class PiezoStageNode(Node):
             if self._runner.servo is not None:
                 self.get_logger().info('servo off: the last voltages stay applied')
             self._runner.engage(None)
+            if self._position_sub is not None:
+                self.destroy_subscription(self._position_sub)
+                self._position_sub = None
             return
+        if self._position_sub is None:
+            self._position_sub = self.create_subscription(Float64, names.POSITION,
+                                                          self._on_position, COMMAND_DEPTH)
         old = self._runner.servo
         servo = Servo(config.compensator, config.gains, self._filter.voltage_min,
                       self._filter.voltage_max, self._runner.period_ns * 1e-9,

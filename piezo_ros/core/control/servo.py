@@ -109,12 +109,13 @@ class Servo:
         ff = self._feedforward(self.target) if self.feedforward else 0.0
         self.pid.track(u, ff, self.target - reading)
 
-    def step(self, x: np.ndarray) -> np.ndarray:
-        """The voltages for the next step, from the true positions x now."""
+    def step(self, x: np.ndarray, dt_s: float | None = None) -> np.ndarray:
+        """The voltages for the next step, from the true positions x now (dt_s: the time
+        since the last step, when it is not the servo's period)."""
         self.reading = self.sensor.read(x)
         target = self._reachable(self.target)
         ff = self._feedforward(target) if self.feedforward else 0.0
-        u = self.pid.update(target, self.reading, self.dt_s, ff)
+        u = self.pid.update(target, self.reading, self.dt_s if dt_s is None else dt_s, ff)
         self.inverse.apply(u)
         return u
 
