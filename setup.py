@@ -26,6 +26,7 @@ setup(
             'piezo_stage = piezo_ros.nodes.stage:main',
             'piezo_waveform = piezo_ros.nodes.waveform:main',
             'piezo_recorder = piezo_ros.nodes.recorder:main',
+            'piezo_controller = piezo_ros.nodes.controller:main',
             'piezo_bag_recover = piezo_ros.cli.bag_recover:main',
             'piezo_experiment = piezo_ros.cli.experiment:main',
             'piezo_report = piezo_ros.cli.report:main',

@@ -123,7 +123,7 @@ def test_invalid_realtime_priority_exits_with_a_clear_message(value, reason):
     assert reason in proc.stderr, proc.stderr
 
 
-@pytest.mark.parametrize('module', ['stage', 'waveform', 'recorder'])
+@pytest.mark.parametrize('module', ['stage', 'waveform', 'recorder', 'controller'])
 @pytest.mark.parametrize('content', ['piezo_stage:\n  ros__parameters:\n    m: [1.0\n  x: : :\n',
                                      None])
 def test_a_malformed_or_missing_params_file_exits_with_one_line(tmp_path, module, content):

@@ -1,0 +1,181 @@
+"""The controller node: the servo's law in its own process, closing the loop over DDS."""
+from __future__ import annotations
+
+import math
+from array import array
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+
+from piezo_ros.core import names
+from piezo_ros.core.control.inverse import check_invertible
+from piezo_ros.core.control.pid import PidGains
+from piezo_ros.core.control.servo import Servo
+from piezo_ros.core.model.params import (PHYSICAL, ParameterError, StageParams, joint_limits,
+                                         joint_params)
+from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
+from piezo_ros.nodes.spin import run
+
+_D, _G = StageParams(), PidGains()
+PARAMETERS = (
+    ('feedforward', True, describe('add the inverse hysteresis of the compensator')),
+    ('kp', _G.kp, describe('proportional gain [V/m]')),
+    ('ki', _G.ki, describe('integral gain [V/(m s)]')),
+    ('kd', _G.kd, describe('derivative gain [V s/m], on the measurement')),
+    ('derivative_filter_s', _G.derivative_filter_s, describe('derivative filter [s]')),
+    ('slew_v_per_s', 1.0e12, describe('largest output change [V/s]; 1.0e12 = none')),
+    ('voltage_min', -30.0, describe('lowest voltage to command [V], as the stage\'s')),
+    ('voltage_max', 150.0, describe('highest voltage to command [V], as the stage\'s')),
+    ('stale_periods', 10, describe('feedback missing this many periods is stale')),
+) + tuple((f'compensator_{n}', getattr(_D, n), describe(
+    f'the controller\'s model of the stage, {n} (a number, or one per joint)'))
+    for n in PHYSICAL)
+
+
+def _check(values: dict[str, Any], joint_names: list[str]):
+    """Validate a full parameter set; raises ParameterError with the reason."""
+    compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL}, joint_names)
+    check_invertible(compensator)
+    slew = values['slew_v_per_s']
+    gains = PidGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
+                     derivative_filter_s=values['derivative_filter_s'],
+                     slew_v_per_s=math.inf if slew >= 1.0e12 else slew)
+    limits = joint_limits(values, len(joint_names))
+    if not 1 <= values['stale_periods'] <= 10**6:
+        raise ParameterError(f'stale_periods must be in [1, 1e6], got {values["stale_periods"]}')
+    return compensator, gains, limits
+
+
+class ControllerNode(Node):
+    """Acts on every joint_states sample: the voltages for the next one, on voltage_commands.
+
+    It runs on each feedback message (sample-synchronous, as a DSP servo does), so its period
+    is the stage's and its derivatives use the samples' stamps, not receive times. Until the
+    first sample it sends nothing; the first takes over the applied voltages without a jump
+    and holds that position until a reference comes. Feedback missing for stale_periods
+    periods is reported (log, diagnostics); the stage then holds the last voltages.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(names.CONTROLLER_NODE, start_parameter_services=False, **kwargs)
+        AtomicParameterService(self)
+        self._joints: list[str] = []  # those of the first feedback
+        _check(declare(self, PARAMETERS), ['joint'])  # refused at start-up, not at feedback
+        guard(self, [n for n, _, _ in PARAMETERS],
+              lambda v: _check(v, self._joints or ['joint']))
+        self.add_post_set_parameters_callback(lambda _p: self._rebuild())
+        self._servo: Servo | None = None
+        self._last_stamp_ns: int | None = None
+        self._period_s = 0.0
+        self._last_seen_ns = 0
+        self.stale = False
+        self.stale_events = 0
+        self.commands_sent = 0
+        self._pub = self.create_publisher(Float64MultiArray, names.VOLTAGE_COMMANDS, 10)
+        self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self.create_subscription(JointState, names.JOINT_STATES, self._on_feedback,
+                                 qos_profile_sensor_data)
+        self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_targets, 10)
+        self.create_subscription(Float64, names.POSITION, self._on_position, 10)
+        self.create_timer(0.01, self._check_stale)
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    @property
+    def servo(self) -> Servo | None:
+        """The control law, once the first feedback came."""
+        return self._servo
+
+    def _rebuild(self) -> None:
+        """New settings: a new servo that takes over where the old one was (bumpless)."""
+        if self._servo is None:
+            return
+        old = self._servo
+        self._servo = self._make(self._joints)
+        self._servo.target[:] = old.target
+        self._servo.engage(old.pid.u, old.reading)
+
+    def _make(self, joints: list[str]) -> Servo:
+        values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
+        compensator, gains, (low, high) = _check(values, joints)
+        return Servo(compensator, gains, np.array(low), np.array(high), 1e-3,
+                     bool(values['feedforward']))
+
+    def _on_feedback(self, msg: JointState) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self._last_seen_ns = self.get_clock().now().nanoseconds
+        x = np.asarray(msg.position, float)
+        if self._servo is None:
+            self._joints = list(msg.name)
+            self._servo = self._make(self._joints)
+            self._servo.target[:] = x
+            self._servo.engage(np.asarray(msg.effort, float), x)
+            self._last_stamp_ns = stamp
+            return
+        if list(msg.name) != self._joints or stamp <= self._last_stamp_ns:
+            return  # another stage, or a sample out of order: not this loop's
+        self._period_s = (stamp - self._last_stamp_ns) * 1e-9
+        self._last_stamp_ns = stamp
+        if self.stale:
+            self.stale = False
+            self.get_logger().info('feedback is back')
+        u = self._servo.step(x, self._period_s)
+        self._pub.publish(Float64MultiArray(data=array('d', u.tobytes())))
+        self.commands_sent += 1
+
+    def _on_targets(self, msg: JointState) -> None:
+        if self._servo is None or not len(msg.position):
+            return
+        index = {n: i for i, n in enumerate(self._joints)}
+        position = np.asarray(msg.position, float)
+        if len(msg.name) != position.size or any(n not in index for n in msg.name) or not \
+                np.all(np.isfinite(position)):
+            self.get_logger().warning(f'rejected targets {list(msg.name)}: unknown joint, '
+                                      'wrong length or not finite', throttle_duration_sec=1.0)
+            return
+        self._servo.target[[index[n] for n in msg.name]] = position
+
+    def _on_position(self, msg: Float64) -> None:
+        if self._servo is not None:
+            if math.isfinite(msg.data):
+                self._servo.target[:] = msg.data
+            else:
+                self.get_logger().warning('rejected a non-finite position target',
+                                          throttle_duration_sec=1.0)
+
+    def _check_stale(self) -> None:
+        if self._servo is None or self.stale or not self._period_s:
+            return
+        silent_s = (self.get_clock().now().nanoseconds - self._last_seen_ns) * 1e-9
+        if silent_s > self.get_parameter('stale_periods').value * self._period_s:
+            self.stale = True
+            self.stale_events += 1
+            self.get_logger().warning(
+                f'no joint_states for {silent_s * 1e3:.1f} ms: feedback is stale, sending '
+                'nothing (the stage holds the last voltages)')
+
+    def _publish_diagnostics(self) -> None:
+        values = {'stale': int(self.stale), 'stale_events': self.stale_events,
+                  'commands_sent': self.commands_sent, 'period_s': self._period_s,
+                  'targets_clamped': self._servo.targets_clamped if self._servo else 0}
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if self.stale else DiagnosticStatus.OK,
+            name=self.get_fully_qualified_name(), hardware_id='piezo_controller',
+            message='feedback stale' if self.stale else 'ok',
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of `piezo_controller`."""
+    run(names.CONTROLLER_NODE, ControllerNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,106 @@
+"""piezo_controller closing the loop over DDS with the stage, launch-free, in lockstep."""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64
+from test_stage_node import P_NS, T0_NS, started
+
+from piezo_ros.core import PiezoStage, StageParams
+from piezo_ros.core.control import PidGains, RoundedTriangle
+from piezo_ros.core.control.servo import Servo
+from piezo_ros.nodes.controller import ControllerNode
+
+GAINS = PidGains(kp=2.5e6, ki=1.8e8)
+REFERENCE = RoundedTriangle(40e-6, 4.0, 0.02, offset_m=5e-6)
+
+
+def controller(g, **overrides) -> ControllerNode:
+    params = [Parameter('use_sim_time', value=True), Parameter('kp', value=GAINS.kp),
+              Parameter('ki', value=GAINS.ki)]
+    params += [Parameter(k, value=v) for k, v in overrides.items()]
+    return g.add(ControllerNode(context=g.context, parameter_overrides=params))
+
+
+def lockstep(g, stage, probe, ctl, steps: int, reference) -> None:
+    """Tick by tick: the stage's sample, the controller's command for it, at the stage."""
+    position = probe.node.create_publisher(Float64, 'position', 10)
+    g.wait_for(lambda: position.get_subscription_count() > 0
+               and probe.node.count_subscribers('voltage_commands') > 0
+               and probe.node.count_subscribers('joint_states') >= 2, what='the loop')
+    for k in range(1, steps + 1):
+        engaged, before = ctl.servo is not None, ctl.commands_sent
+        probe.tick(T0_NS + k * P_NS)
+        if not engaged:  # this sample engages it; it commands from the next
+            g.wait_for(lambda: ctl.servo is not None, what='the controller engaging')
+            continue
+        # the tick applied the last command (stamped before it): what is pending is this one
+        g.wait_for(lambda: ctl.commands_sent > before and stage.runner.pending > 0,
+                   what=f'the command for tick {k}')
+        position.publish(Float64(data=float(reference(k))))
+        g.wait_for(lambda: ctl.servo.target[0] == float(reference(k)), what='the target')
+
+
+def twin(steps: int, reference) -> np.ndarray:
+    """Offline: the controller's law on the core's stage, each command acting from its
+    sample's instant; the target for step k + 1 given after the command of step k."""
+    stage = PiezoStage(StageParams(), 1e-3)
+    servo = Servo([StageParams()], GAINS, [-30.0], [150.0], 1e-3)
+    x = [stage.x[0]]
+    stage.advance()  # the first sample engages the controller; it commands from the next
+    x.append(stage.x[0])
+    servo.engage(stage.u, stage.x)
+    servo.target[:] = stage.x
+    for k in range(2, steps + 1):
+        stage.advance()
+        x.append(stage.x[0])
+        stage.apply(servo.step(stage.x))
+        servo.target[:] = reference(k)
+    return np.array(x)
+
+
+def test_the_external_loop_tracks_a_triangle_and_equals_its_offline_twin():
+    def reference(k: int) -> float:
+        return REFERENCE.sample(np.array([k * 1e-3]))[0][0]
+
+    steps = 500
+    with started() as (g, stage, probe):
+        ctl = controller(g)
+        lockstep(g, stage, probe, ctl, steps, reference)
+        x = np.array(probe.states.x())
+    want = twin(steps, reference)
+    np.testing.assert_allclose(x, want[:len(x)], rtol=0, atol=1e-9 * 40e-6)
+    r = np.array([reference(k) for k in range(len(x))])
+    error = (x - r)[250:]
+    # the static feedforward has no inverse dynamics: the loop takes up the stage's 14 ms lag
+    assert np.sqrt(np.mean(error ** 2)) <= 0.05 * 40e-6
+
+
+def test_stale_feedback_is_detected_and_nothing_is_sent():
+    with started() as (g, stage, probe):
+        ctl = controller(g, stale_periods=5)
+        lockstep(g, stage, probe, ctl, 20, lambda k: 10e-6)
+        sent = ctl.commands_sent
+        g.executor.remove_node(stage)
+        stage.destroy_node()  # the stage is gone; time goes on
+        g.nodes.remove(stage)
+        for k in range(21, 60):  # 39 ms: past 5 periods and the 10 ms check
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(T0_NS + k * P_NS, 1_000_000_000)
+            probe.clock.publish(msg)
+            g.wait_for(lambda: ctl.get_clock().now().nanoseconds == T0_NS + k * P_NS,
+                       what='the clock')
+        g.wait_for(lambda: ctl.stale, timeout_s=5.0, what='stale feedback detected')
+        assert ctl.stale_events == 1 and ctl.commands_sent == sent
+
+
+def test_bad_gains_or_compensator_exit_with_a_reason():
+    import subprocess
+    import sys
+    for args, reason in ((['-p', 'kp:=.nan'], 'kp must be a finite'),
+                         (['-p', 'compensator_alpha:=1.5', '-p', 'compensator_gamma:=0.0'],
+                          'no unique inverse')):
+        proc = subprocess.run([sys.executable, '-m', 'piezo_ros.nodes.controller', '--ros-args',
+                               *args], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and reason in proc.stderr, proc.stderr
