@@ -110,13 +110,10 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
         end(stage)
         assert end(recorder) == 0
     # physical time keeps up exactly however many ticks the flood costs (late ticks are
-    # caught up): clock minus model time is the same before and after, to within one 1 ms
-    # step. Each diagnostics message adds the lateness of the tick due then, so the least
-    # of three on each side is compared.
-
-    def behind(messages: list[dict]) -> float:
-        return min(m['clock_s'] - m['model_time_s'] for m in messages)
-    assert abs(behind(after) - behind(before)) <= 1e-3
+    # caught up): at every tick, before and after, the model is at the last 1 ms grid point
+    # at or below the clock reading of that tick
+    for m in before + after:
+        assert -1e-6 <= m['tick_clock_s'] - m['model_time_s'] < 1e-3 + 1e-6, m
     assert after[-1]['rejected_commands'] == 0 and after[-1]['ticks'] > before[-1]['ticks']
     assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the rest of the flood
     recorded = counts(bag)

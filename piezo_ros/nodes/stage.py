@@ -178,6 +178,7 @@ class PiezoStageNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._ticks = self._late_ticks = 0
         self._published_ns: int | None = None
+        self._tick_clock_ns = 0  # the clock when the last tick read it
         self._timer = self._start_timer(rate_hz)
         self._configure_servo(config)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -202,7 +203,8 @@ class PiezoStageNode(Node):
         return self.create_timer(1.0 / rate_hz, self._on_tick)
 
     def _on_tick(self) -> None:
-        result = self._runner.advance_to(self.get_clock().now().nanoseconds)
+        self._tick_clock_ns = self.get_clock().now().nanoseconds
+        result = self._runner.advance_to(self._tick_clock_ns)
         if result.jumped_back:
             self.get_logger().warning(
                 'clock went backwards: holding the state and restarting time at '
@@ -356,6 +358,7 @@ class PiezoStageNode(Node):
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
                   'time_jumps_back': r.time_jumps_back, 'model_time_s': (r.t_ns or 0) * 1e-9,
+                  'tick_clock_s': self._tick_clock_ns * 1e-9,
                   'servo': int(r.servo is not None),
                   'targets_clamped': r.servo.targets_clamped if r.servo is not None else 0,
                   'applied_voltage_v': float(u[0]), 'applied_voltage_min_v': float(u.min()),
