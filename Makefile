@@ -44,6 +44,7 @@ demo: venv
 	$(BIN)/piezo_experiment --amplitude 100 --cycles 2 --joint-names x y z \
 		--alpha 0.30 0.38 0.46 --out $(OUT)/xyz_100V_1Hz
 	$(BIN)/piezo_report $(OUT)/xyz_100V_1Hz --out $(OUT)/xyz
+	$(BIN)/python -m piezo_ros.cli.closed_loop --out $(OUT)/closed_loop
 	@echo "make demo: bags, figures (PNG), results.md and results.csv are in $(OUT)"
 
 # benchmarks, not tests: tables printed and written under runs/bench (about 5 minutes)

@@ -153,3 +153,17 @@ def test_rounded_triangle_derivatives_are_its_own():
     assert np.max(np.abs(np.gradient(x, h) - v)) <= 1e-3 * np.max(np.abs(v))
     assert np.max(np.abs(np.gradient(v, h) - a)) <= 1e-3 * np.max(np.abs(a))
     assert np.max(np.abs(np.diff(a))) <= 1e-3 * np.max(np.abs(a))  # continuous acceleration
+
+
+def test_the_closed_loop_experiments_write_their_table_and_figures(tmp_path):
+    from piezo_ros.cli.closed_loop import main
+    from piezo_ros.core.analysis.closed_loop import experiments
+    assert main(['--out', str(tmp_path)]) == 0
+    assert {p.name for p in tmp_path.iterdir()} == {
+        'closed_loop.md', 'closed_loop_error_1Hz.png', 'closed_loop_tracking_10Hz.png'}
+    runs = {(r.mode, r.frequency_hz, r.compensator): r for r in experiments()}
+    for f in (1.0, 10.0):
+        assert runs['inverse hysteresis + dynamics', f, 'nominal'].rms_percent() <= 0.01
+    assert runs['feedforward + PID', 1.0, 'mismatched'].rms_percent() <= 0.5
+    assert runs['feedforward + PID', 10.0, 'mismatched'].rms_percent() <= 2.0
+    assert runs['open loop, linear gain', 1.0, 'nominal'].rms_percent() > 5.0

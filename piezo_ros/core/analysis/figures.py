@@ -79,3 +79,34 @@ def loops_overlay(traces: dict[str, Trace], path: Path) -> Path:
     ax.legend(loc='upper left')
     ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+def tracking_error_figure(runs, frequency_hz: float, compensator: str, path: Path) -> Path:
+    """Tracking error against time, one line per mode (closed-loop experiments)."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for r in runs:
+        if r.frequency_hz == frequency_hz and r.compensator == compensator:
+            ax.plot(r.time_s, r.error_m * UM, lw=1, label=f'{r.mode} ({r.rms_percent():.3g} %)')
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('x - reference [µm]')
+    ax.set_title(f'{frequency_hz:g} Hz, 0 -> 60 µm, {compensator} compensator: tracking error '
+                 '(RMS in % of range)')
+    ax.set_ylim(-8.0, 8.0)
+    ax.legend(loc='lower right', fontsize=7)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def tracking_figure(runs, frequency_hz: float, compensator: str, path: Path) -> Path:
+    """x against the reference, one line per mode: a straight line is perfect tracking."""
+    fig, ax = plt.subplots(figsize=(6.0, 5.0))
+    for r in runs:
+        if r.frequency_hz == frequency_hz and r.compensator == compensator:
+            after = r.time_s >= 1.0 / frequency_hz
+            ax.plot(r.reference_m[after] * UM, r.displacement_m[after] * UM, lw=1, label=r.mode)
+    ax.set_xlabel('reference [µm]')
+    ax.set_ylabel('displacement [µm]')
+    ax.set_title(f'{frequency_hz:g} Hz, {compensator} compensator')
+    ax.legend(loc='upper left', fontsize=7)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)

@@ -1,0 +1,120 @@
+"""Closed-loop positioning experiments offline: every mode, nominal and mismatched, on the
+core's stage, with the tracking error in % of the range (the literature's measure)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from piezo_ros.core.control import Pid, PidGains, RoundedTriangle, feedforward
+from piezo_ros.core.control.servo import Servo
+from piezo_ros.core.model.params import StageParams
+from piezo_ros.core.model.stage import PiezoStage
+
+SPAN_M = 60e-6
+PLANT = StageParams()
+MISMATCHED = PLANT.with_values(alpha=PLANT.alpha * 1.1, beta=PLANT.beta * 0.8,
+                               gamma=PLANT.gamma * 0.8)
+# the corners rounded over 5 % of the period: the inverse dynamics needs a finite r''
+REFERENCES = {1.0: RoundedTriangle(SPAN_M, 1.0, 0.05), 10.0: RoundedTriangle(SPAN_M, 10.0, 0.005)}
+MODES = ('open loop, linear gain', 'inverse hysteresis', 'inverse hysteresis + dynamics', 'PID',
+         'feedforward + PID', 'in-device servo (PID + inverse hysteresis)')
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """One run: the reference and the stage's x at the samples, and its errors."""
+
+    mode: str
+    frequency_hz: float
+    compensator: str
+    time_s: np.ndarray
+    reference_m: np.ndarray
+    displacement_m: np.ndarray
+
+    @property
+    def error_m(self) -> np.ndarray:
+        return self.displacement_m - self.reference_m
+
+    def rms_percent(self) -> float:
+        """RMS error after the first period, in % of the span."""
+        e = self.error_m[self.time_s >= 1.0 / self.frequency_hz]
+        return 100.0 * math.sqrt(float(np.mean(e ** 2))) / SPAN_M
+
+    def max_percent(self) -> float:
+        e = self.error_m[self.time_s >= 1.0 / self.frequency_hz]
+        return 100.0 * float(np.max(np.abs(e))) / SPAN_M
+
+
+def linear_gain(p: StageParams) -> float:
+    """The gain [m/V] a linear model would use: the span over the voltage that reaches it
+    quasi-statically from rest (the loop's secant)."""
+    from piezo_ros.core.control import InverseHysteresis
+    u_peak = InverseHysteresis([p]).path(np.linspace(0.0, SPAN_M, 200))[-1]
+    return SPAN_M / float(np.ravel(u_peak)[-1])
+
+
+def run(mode: str, frequency_hz: float, compensator: StageParams, dt_s: float = 1e-3,
+        periods: int = 3, gains: PidGains = PidGains()) -> np.ndarray:
+    """x at each sample of `periods` periods of the reference, for one mode."""
+    ref = REFERENCES[frequency_hz]
+    n = int(round(periods / frequency_hz / dt_s))
+    t = np.arange(n) * dt_s
+    r = ref.sample(t)[0]
+    stage = PiezoStage(PLANT, dt_s)
+    if mode == 'open loop, linear gain':
+        u = r / linear_gain(compensator)
+    elif mode in ('inverse hysteresis', 'inverse hysteresis + dynamics'):
+        u = feedforward(ref.sample, t, dt_s, [compensator], mode.endswith('dynamics'))[:, 0]
+    else:
+        u = None
+    x = np.empty(n)
+    if u is not None:
+        for k in range(n):
+            x[k] = stage.x[0]
+            stage.step(np.clip(u[k], -30.0, 150.0))
+        return x
+    if mode.startswith('in-device servo'):
+        servo = Servo([compensator], gains, np.array([-30.0]), np.array([150.0]), dt_s)
+        servo.engage(stage.u, stage.x)
+        for k in range(n):
+            x[k] = stage.x[0]
+            servo.target[:] = r[k]
+            stage.step(servo.step(stage.x))
+        return x
+    ff = (feedforward(ref.sample, t, dt_s, [compensator])[:, 0] if mode == 'feedforward + PID'
+          else np.zeros(n))
+    pid = Pid(gains, np.array([-30.0]), np.array([150.0]))
+    for k in range(n):
+        x[k] = stage.x[0]
+        stage.step(pid.update(r[k], stage.x, dt_s, ff[k]))
+    return x
+
+
+def experiments(dt_s: float = 1e-3) -> list[Tracking]:
+    """Every mode at 1 and 10 Hz with the nominal and the mismatched compensator."""
+    out = []
+    for f, ref in REFERENCES.items():
+        for name, comp in (('nominal', PLANT), ('mismatched', MISMATCHED)):
+            for mode in MODES:
+                x = run(mode, f, comp, dt_s)
+                t = np.arange(x.size) * dt_s
+                out.append(Tracking(mode, f, name, t, ref.sample(t)[0], x))
+    return out
+
+
+def markdown_table(runs: list[Tracking]) -> str:
+    """RMS / max tracking error per mode, frequency and compensator."""
+    head = ['mode'] + [f'{f:g} Hz {c}: RMS / max [%]' for f in REFERENCES
+                       for c in ('nominal', 'mismatched')]
+    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    for mode in MODES:
+        cells = [mode]
+        for f in REFERENCES:
+            for c in ('nominal', 'mismatched'):
+                r = next(x for x in runs
+                         if (x.mode, x.frequency_hz, x.compensator) == (mode, f, c))
+                cells.append(f'{r.rms_percent():.4g} / {r.max_percent():.4g}')
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
