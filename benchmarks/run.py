@@ -1,7 +1,7 @@
 """`make bench`: every benchmark, tables printed and written under runs/bench."""
 from __future__ import annotations
 
-from benchmarks import bench_model, bench_nodes, bench_recorder, bench_startup
+from benchmarks import bench_control, bench_model, bench_nodes, bench_recorder, bench_startup
 from benchmarks.common import OUT
 
 
@@ -12,8 +12,9 @@ def main() -> None:
     bench_nodes.main()
     bench_recorder.main()
     bench_startup.main()
+    bench_control.main()
     names = ('model_accuracy', 'step_cost', 'joints_model', 'node_timing', 'joints', 'latency',
-             'flood', 'recorder', 'startup')
+             'flood', 'recorder', 'startup', 'closed_loop')
     (OUT / 'README.md').write_text('# Benchmark results\n\n' + '\n'.join(
         (OUT / f'{n}.md').read_text() for n in names))
     print(f'tables written to {OUT}/')
