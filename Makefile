@@ -44,7 +44,8 @@ demo: venv
 	$(BIN)/piezo_experiment --amplitude 100 --cycles 2 --joint-names x y z \
 		--alpha 0.30 0.38 0.46 --out $(OUT)/xyz_100V_1Hz
 	$(BIN)/piezo_report $(OUT)/xyz_100V_1Hz --out $(OUT)/xyz
-	$(BIN)/python -m piezo_ros.cli.closed_loop --out $(OUT)/closed_loop
+	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \
+	$(BIN)/python -m piezo_ros.cli.closed_loop --through-nodes --out $(OUT)/closed_loop
 	@echo "make demo: bags, figures (PNG), results.md and results.csv are in $(OUT)"
 
 # benchmarks, not tests: tables printed and written under runs/bench (about 5 minutes)

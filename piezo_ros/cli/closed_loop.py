@@ -1,23 +1,146 @@
-"""`python -m piezo_ros.cli.closed_loop --out DIR`: the closed-loop experiments offline, a
-table of tracking errors and figures."""
+"""`python -m piezo_ros.cli.closed_loop --out DIR`: the closed-loop experiments, offline and,
+with --through-nodes, through the stage's servo and piezo_controller as processes at 1 kHz;
+a table of tracking errors and figures."""
 from __future__ import annotations
 
 import argparse
+import os
+import signal
+import subprocess
 import sys
+import time
+from dataclasses import fields
 from pathlib import Path
 
+import numpy as np
+
 from piezo_ros.core.analysis import figures
-from piezo_ros.core.analysis.closed_loop import experiments, markdown_table
+from piezo_ros.core.analysis.closed_loop import (MISMATCHED, MODES, REFERENCES, SPAN_M,
+                                                 experiments, markdown_table)
+from piezo_ros.core.model.params import StageParams
+
+SECONDS = 4.0  # of the 1 kHz reference through the nodes; the first period is not counted
+
+
+def _start(module: str, *params: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-m', module, '--ros-args', *params],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=os.environ.copy())
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _cpu_s(pid: int) -> float:
+    fields_ = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
+    return (int(fields_[11]) + int(fields_[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> dict:
+    """The reference sent at 1 kHz on `position` by this process to the stage in servo mode
+    (host 'servo') or to piezo_controller driving the stage (host 'controller'); tracking
+    error from the stamped joint_states, the controller's CPU, and the latency from a
+    sample to the command answering it."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    ref = REFERENCES[frequency_hz]
+    comp = [p for f in fields(StageParams) for p in ('-p', f'compensator_{f.name}:='
+                                                     f'{float(getattr(compensator, f.name))!r}')]
+    procs = [_start('piezo_ros.nodes.stage', '-p', f'servo:={host == "servo"}',
+                    *(comp if host == 'servo' else []))]
+    if host == 'controller':
+        procs.append(_start('piezo_ros.nodes.controller', *comp))
+    context = Context()
+    rclpy.init(context=context)
+    states: list[tuple[int, float, int]] = []
+    commands: list[int] = []
+    try:
+        node = Node(f'closed_loop_{host}', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        node.create_subscription(JointState, 'joint_states', lambda m, info: states.append((
+            m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.position[0],
+            info['source_timestamp'])), 1000)
+        node.create_subscription(Float64MultiArray, 'voltage_commands',
+                                 lambda _m, info: commands.append(info['source_timestamp']),
+                                 1000)
+        position = node.create_publisher(Float64, 'position', 10)
+        deadline = time.monotonic() + 30.0
+        while not (len(states) > 10 and position.get_subscription_count() > 0):
+            if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
+                raise RuntimeError(f'the {host} loop did not start')
+            executor.spin_once(timeout_sec=0.01)
+        t0 = node.get_clock().now().nanoseconds
+        cpu0 = _cpu_s(procs[-1].pid)
+        node.create_timer(1e-3, lambda: position.publish(Float64(data=float(ref.sample(
+            np.array([(node.get_clock().now().nanoseconds - t0) * 1e-9]))[0][0]))))
+        first = len(states)
+        end = time.monotonic() + SECONDS
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        cpu = (_cpu_s(procs[-1].pid) - cpu0) / SECONDS
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        for p in procs:
+            _stop(p)
+    t = (np.array([s[0] for s in states[first:]]) - t0) * 1e-9
+    x = np.array([s[1] for s in states[first:]])
+    keep = t >= 1.0 / frequency_hz
+    e = x[keep] - ref.sample(t[keep])[0]
+    out = {'rms': 100.0 * float(np.sqrt(np.mean(e ** 2))) / SPAN_M,
+           'max': 100.0 * float(np.max(np.abs(e))) / SPAN_M, 'cpu': cpu,
+           'time_s': t, 'x': x}
+    if commands:
+        sources, cmd = np.array([s[2] for s in states]), np.array(commands)
+        i = np.searchsorted(sources, cmd) - 1  # the sample each command answers
+        lat = (cmd[i >= 0] - sources[i[i >= 0]]) * 1e-6
+        out['p50_ms'], out['p99_ms'] = np.percentile(lat, 50), np.percentile(lat, 99)
+    return out
+
+
+def nodes_table(offline, frequency: float) -> str:
+    """The servo law through the nodes beside its offline twin."""
+    lines = ['| host | compensator | RMS / max [%] | offline twin RMS [%] | ratio |',
+             '|---|---|---|---|---|']
+    for host in ('servo', 'controller'):
+        for name, comp in (('nominal', StageParams()), ('mismatched', MISMATCHED)):
+            r = through_nodes(host, frequency, comp)
+            twin = next(x for x in offline if (x.mode, x.frequency_hz, x.compensator) == (
+                MODES[-1], frequency, name)).rms_percent()
+            lines.append(f'| {host} over DDS, 1 kHz, wall time | {name} | {r["rms"]:.3g} / '
+                         f'{r["max"]:.3g} | {twin:.3g} | {r["rms"] / twin:.2f} |')
+    return '\n'.join(lines) + '\n'
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.split(':', 1)[1].strip())
     parser.add_argument('--out', type=Path, required=True, help='directory to write into')
+    parser.add_argument('--through-nodes', action='store_true',
+                        help='also run the servo law through the nodes as processes (1 Hz)')
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     runs = experiments()
     table = markdown_table(runs)
+    if args.through_nodes:
+        try:
+            table += '\nThe same law through the nodes, 1 Hz:\n\n' + nodes_table(runs, 1.0)
+        except RuntimeError as exc:
+            print(f'closed_loop: {exc}', file=sys.stderr)
+            return 1
     (args.out / 'closed_loop.md').write_text(table)
     written = [figures.tracking_error_figure(runs, 1.0, 'mismatched',
                                              args.out / 'closed_loop_error_1Hz.png'),
