@@ -1,10 +1,6 @@
 """Node processes and an in-process probe for the cross-process benchmarks."""
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 
@@ -14,29 +10,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
+from piezo_ros.cli.processes import cpu_seconds, start, stop  # noqa: F401 (re-exported)
 from piezo_ros.nodes.services import call_again_until
-
-
-def start(module: str, *params: str) -> subprocess.Popen:
-    """A node module as a process, its output discarded."""
-    return subprocess.Popen([sys.executable, '-m', module, '--ros-args', *params],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env=os.environ.copy())
-
-
-def stop(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process so far."""
-    fields = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def rss_kib(pid: int) -> int:

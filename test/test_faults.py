@@ -194,6 +194,20 @@ def _limit_file_size() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
 
 
+def fill_until_exit(g, recorder: subprocess.Popen, most: int) -> None:
+    """Publish numbers to the recorder as fast as possible until it exits (or `most`)."""
+    node = g.add(Node('filler', context=g.context))
+    pub = node.create_publisher(Float64, 'numbers', 1000)
+    g.wait_for(lambda: recorder_follows(node, ['/numbers']), timeout_s=30.0, what='the recorder')
+    i = 0
+    while recorder.poll() is None and i < most:
+        pub.publish(Float64(data=float(i)))
+        i += 1
+        if i % 500 == 0:
+            g.executor.spin_once(timeout_sec=0.005)
+    g.wait_for(lambda: recorder.poll() is not None, timeout_s=30.0, what='its exit')
+
+
 def test_full_disk_gives_a_clear_error_and_a_readable_bag(tmp_path):
     bag, log = tmp_path / 'full', tmp_path / 'rec.log'
     recorder = node_process('recorder', '-p', f'output:={bag}', '-p', 'topics:=[numbers]',
@@ -201,17 +215,7 @@ def test_full_disk_gives_a_clear_error_and_a_readable_bag(tmp_path):
                             preexec_fn=_limit_file_size)
     try:
         with graph() as g:
-            node = g.add(Node('filler', context=g.context))
-            pub = node.create_publisher(Float64, 'numbers', 1000)
-            g.wait_for(lambda: recorder_follows(node, ['/numbers']), timeout_s=30.0,
-                       what='the recorder')
-            i = 0
-            while recorder.poll() is None and i < 200_000:
-                pub.publish(Float64(data=float(i)))
-                i += 1
-                if i % 500 == 0:
-                    g.executor.spin_once(timeout_sec=0.005)
-            g.wait_for(lambda: recorder.poll() is not None, timeout_s=30.0, what='its exit')
+            fill_until_exit(g, recorder, 200_000)
     finally:
         status = end(recorder)
     text = log.read_text()
@@ -247,17 +251,7 @@ def test_a_really_full_disk_exits_non_zero_and_metadata_says_what_is_on_it(
                             '-p', 'flush_interval_s:=0.1', '-p', 'compression:=none', log=log)
     try:
         with graph() as g:
-            node = g.add(Node('filler', context=g.context))
-            pub = node.create_publisher(Float64, 'numbers', 1000)
-            g.wait_for(lambda: recorder_follows(node, ['/numbers']), timeout_s=30.0,
-                       what='the recorder')
-            i = 0
-            while recorder.poll() is None and i < 400_000:
-                pub.publish(Float64(data=float(i)))
-                i += 1
-                if i % 500 == 0:
-                    g.executor.spin_once(timeout_sec=0.005)
-            g.wait_for(lambda: recorder.poll() is not None, timeout_s=30.0, what='its exit')
+            fill_until_exit(g, recorder, 400_000)
     finally:
         status = end(recorder)
     text = log.read_text()

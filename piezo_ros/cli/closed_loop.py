@@ -4,9 +4,6 @@ a table of tracking errors and figures."""
 from __future__ import annotations
 
 import argparse
-import os
-import signal
-import subprocess
 import sys
 import time
 from dataclasses import fields
@@ -14,32 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from piezo_ros.cli.processes import cpu_seconds, start, stop
 from piezo_ros.core.analysis import figures
 from piezo_ros.core.analysis.closed_loop import (MISMATCHED, MODES, REFERENCES, SPAN_M,
                                                  experiments, markdown_table)
 from piezo_ros.core.model.params import StageParams
 
 SECONDS = 4.0  # of the 1 kHz reference through the nodes; the first period is not counted
-
-
-def _start(module: str, *params: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, '-m', module, '--ros-args', *params],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env=os.environ.copy())
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-def _cpu_s(pid: int) -> float:
-    fields_ = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
-    return (int(fields_[11]) + int(fields_[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> dict:
@@ -57,10 +35,10 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
     ref = REFERENCES[frequency_hz]
     comp = [p for f in fields(StageParams) for p in ('-p', f'compensator_{f.name}:='
                                                      f'{float(getattr(compensator, f.name))!r}')]
-    procs = [_start('piezo_ros.nodes.stage', '-p', f'servo:={host == "servo"}',
-                    *(comp if host == 'servo' else []))]
+    procs = [start('piezo_ros.nodes.stage', '-p', f'servo:={host == "servo"}',
+                   *(comp if host == 'servo' else []))]
     if host == 'controller':
-        procs.append(_start('piezo_ros.nodes.controller', *comp))
+        procs.append(start('piezo_ros.nodes.controller', *comp))
     context = Context()
     rclpy.init(context=context)
     states: list[tuple[int, float, int]] = []
@@ -82,20 +60,20 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
                 raise RuntimeError(f'the {host} loop did not start')
             executor.spin_once(timeout_sec=0.01)
         t0 = node.get_clock().now().nanoseconds
-        cpu0 = _cpu_s(procs[-1].pid)
+        cpu0 = cpu_seconds(procs[-1].pid)
         node.create_timer(1e-3, lambda: position.publish(Float64(data=float(ref.sample(
             np.array([(node.get_clock().now().nanoseconds - t0) * 1e-9]))[0][0]))))
         first = len(states)
         end = time.monotonic() + SECONDS
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.01)
-        cpu = (_cpu_s(procs[-1].pid) - cpu0) / SECONDS
+        cpu = (cpu_seconds(procs[-1].pid) - cpu0) / SECONDS
         executor.shutdown()
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
         for p in procs:
-            _stop(p)
+            stop(p)
     t = (np.array([s[0] for s in states[first:]]) - t0) * 1e-9
     x = np.array([s[1] for s in states[first:]])
     keep = t >= 1.0 / frequency_hz

@@ -13,11 +13,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_ros.core import names
-from piezo_ros.core.control.inverse import check_invertible
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import Servo
-from piezo_ros.core.model.params import (PHYSICAL, ParameterError, StageParams, joint_limits,
-                                         joint_params)
+from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
+from piezo_ros.core.model.params import PHYSICAL, ParameterError, StageParams, joint_limits
 from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
 from piezo_ros.nodes.spin import run
 
@@ -28,7 +26,7 @@ PARAMETERS = (
     ('ki', _G.ki, describe('integral gain [V/(m s)]')),
     ('kd', _G.kd, describe('derivative gain [V s/m], on the measurement')),
     ('derivative_filter_s', _G.derivative_filter_s, describe('derivative filter [s]')),
-    ('slew_v_per_s', 1.0e12, describe('largest output change [V/s]; 1.0e12 = none')),
+    ('slew_v_per_s', SLEW_NONE_V_PER_S, describe('largest output change [V/s]; 1.0e12 = none')),
     ('voltage_min', -30.0, describe('lowest voltage to command [V], as the stage\'s')),
     ('voltage_max', 150.0, describe('highest voltage to command [V], as the stage\'s')),
     ('stale_periods', 10, describe('feedback missing this many periods is stale')),
@@ -39,12 +37,7 @@ PARAMETERS = (
 
 def _check(values: dict[str, Any], joint_names: list[str]):
     """Validate a full parameter set; raises ParameterError with the reason."""
-    compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL}, joint_names)
-    check_invertible(compensator)
-    slew = values['slew_v_per_s']
-    gains = PidGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
-                     derivative_filter_s=values['derivative_filter_s'],
-                     slew_v_per_s=math.inf if slew >= 1.0e12 else slew)
+    compensator, gains = servo_settings(values, joint_names)
     limits = joint_limits(values, len(joint_names))
     if not 1 <= values['stale_periods'] <= 10**6:
         raise ParameterError(f'stale_periods must be in [1, 1e6], got {values["stale_periods"]}')

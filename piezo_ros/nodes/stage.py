@@ -1,7 +1,6 @@
 """The stage node: voltages in, one stamped joint_states message out per tick."""
 from __future__ import annotations
 
-import math
 from array import array
 from dataclasses import dataclass
 from typing import Any
@@ -17,9 +16,9 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
-from piezo_ros.core.control.inverse import check_invertible
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import SensorModel, Servo
+from piezo_ros.core.control.servo import (SLEW_NONE_V_PER_S, SensorModel, Servo,
+                                          servo_settings)
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
                                          StageParams, check_finite_model, joint_limits,
@@ -53,7 +52,7 @@ PARAMETERS = (
     ('voltage_min', -30.0, _dynamic('lowest voltage the amplifier applies [V]')),
     ('voltage_max', 150.0, _dynamic('highest voltage the amplifier applies [V]')),
 )
-_GAINS, _SENSOR = PidGains(), SensorModel()
+_GAINS = PidGains()
 SERVO = (
     ('servo', False, describe('close the loop on the position sensor: targets from position '
                               'and joint_commands position [m]; voltage commands refused')),
@@ -63,7 +62,8 @@ SERVO = (
     ('kd', _GAINS.kd, describe('servo: derivative gain [V s/m], on the measurement')),
     ('derivative_filter_s', _GAINS.derivative_filter_s,
      describe('servo: time constant of the derivative filter [s]')),
-    ('slew_v_per_s', 1.0e12, describe('servo: largest output change [V/s]; 1.0e12 = none')),
+    ('slew_v_per_s', SLEW_NONE_V_PER_S,
+     describe('servo: largest output change [V/s]; 1.0e12 = none')),
     ('sensor_noise_rms_m', 0.0, describe('white noise on the sensor reading [m], 0 = none')),
     ('sensor_resolution_m', 0.0, describe('sensor quantisation step [m], 0 = none')),
     ('sensor_bandwidth_hz', 0.0, describe('sensor first-order bandwidth [Hz], 0 = none')),
@@ -113,12 +113,7 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
     params, rate_hz = joint_params(values, joint_names), validate_rate(values['rate_hz'])
     limits = joint_limits(values, len(joint_names))
     check_finite_model(params, joint_names, *limits, 1.0 / rate_hz)
-    compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL}, joint_names)
-    check_invertible(compensator)
-    slew = values['slew_v_per_s']
-    gains = PidGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
-                     derivative_filter_s=values['derivative_filter_s'],
-                     slew_v_per_s=math.inf if slew >= 1.0e12 else slew)
+    compensator, gains = servo_settings(values, joint_names)
     sensor = SensorModel(values['sensor_noise_rms_m'], values['sensor_resolution_m'],
                          values['sensor_bandwidth_hz'], values['sensor_seed'])
     return Config(params, rate_hz, limits, bool(values['servo']), bool(values['feedforward']),

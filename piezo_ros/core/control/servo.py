@@ -131,3 +131,27 @@ class Servo:
         if not np.array_equal(clamped, target):
             self.targets_clamped += 1
         return clamped
+
+
+SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)
+
+
+def servo_settings(values: dict, joint_names: Sequence[str]
+                   ) -> tuple[tuple[StageParams, ...], PidGains]:
+    """The compensator (from compensator_<name> values, numbers or per-joint lists) and the
+    gains of a servo, as nodes declare them.
+
+    Raises:
+        ParameterError: If the compensator has no unique inverse or a gain is invalid.
+    """
+    from piezo_ros.core.control.inverse import check_invertible
+    from piezo_ros.core.model.params import PHYSICAL, joint_params
+
+    compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL},
+                               list(joint_names))
+    check_invertible(compensator)
+    slew = values['slew_v_per_s']
+    gains = PidGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
+                     derivative_filter_s=values['derivative_filter_s'],
+                     slew_v_per_s=math.inf if slew >= SLEW_NONE_V_PER_S else slew)
+    return compensator, gains
