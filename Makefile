@@ -8,6 +8,7 @@ SOURCES := $(shell find piezo_ros config resource -type f -not -name '*.pyc') se
 export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 PYTEST_ARGS ?=
+QUICK ?=
 OUT ?= runs/demo
 AMPLITUDES := 80 90 100
 
@@ -48,9 +49,10 @@ demo: venv
 	$(BIN)/python -m piezo_ros.cli.closed_loop --through-nodes --out $(OUT)/closed_loop
 	@echo "make demo: bags, figures (PNG), results.md and results.csv are in $(OUT)"
 
-# benchmarks, not tests: tables printed and written under runs/bench (about 5 minutes)
+# benchmarks, not tests: tables printed and written under runs/bench (about 10 minutes;
+# QUICK=1: every row once with short windows, about 3 minutes)
 bench: venv
-	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; $(BIN)/python -m benchmarks.run
+	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; QUICK=$(QUICK) $(BIN)/python -m benchmarks.run
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache

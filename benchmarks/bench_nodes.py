@@ -16,10 +16,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from benchmarks.common import write_table
+from benchmarks.common import QUICK, write_table
 from benchmarks.procs import Probe, cpu_seconds, rss_kib, start, stop
 
-WINDOW_S = 10.0
+WINDOW_S = 2.0 if QUICK else 10.0
 PRIORITY = 50  # the stage's default realtime_priority
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -10,10 +10,10 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from benchmarks.common import write_table
+from benchmarks.common import QUICK, write_table
 from benchmarks.procs import Probe
 
-RUNS = 5
+RUNS = 1 if QUICK else 5
 # a minimal rclpy node publishing as soon as it can: what any rclpy executable costs
 BARE = ('import rclpy\nfrom rclpy.node import Node\nfrom std_msgs.msg import Float64\n'
         'rclpy.init()\nn = Node("bare")\np = n.create_publisher(Float64, "bare", 10)\n'

@@ -8,6 +8,8 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 OUT = Path(os.environ.get('BENCH_OUT', 'runs/bench'))
+# `make bench QUICK=1`: shorter windows and fewer repetitions, to see that every row runs
+QUICK = os.environ.get('QUICK', '') not in ('', '0')
 
 
 def machine() -> str:
