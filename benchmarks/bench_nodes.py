@@ -77,7 +77,10 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
     # clock minus model time when each diagnostics message went out: one period plus the
     # lateness of the tick due then, if model time keeps up; growing, if it drifted
     behind = np.asarray([d['stamp'] - d['model_time_s'] for d in window]) * 1e3
-    return {'published': int(seq[-1] - seq[0] + 1), 'received': int(seq.size),
+    # the stage's own count of samples over its own clock: no subscriber needed to see it
+    own = (window[-1]['samples'] - window[0]['samples']) / (
+        (window[-1]['tick_clock_s'] - window[0]['tick_clock_s']) * rate_hz)
+    return {'published': int(seq[-1] - seq[0] + 1), 'received': int(seq.size), 'own': own,
             'fraction': (seq[-1] - seq[0] + 1) / (WINDOW_S * rate_hz),
             'p50': np.percentile(periods, 50), 'p99': np.percentile(periods, 99),
             'max': periods.max(),
@@ -203,15 +206,18 @@ def joints_table() -> None:
                          f'outputs:=[{", ".join(outputs)}]', topic=topic, msg_type=msg_type)
         f = r['floor']
         rows.append([f'{rate:g}', joints, ' + '.join(outputs), r['published'],
-                     f'{r["fraction"]:.4f}', f'{f["fraction"]:.4f}',
+                     f'{r["fraction"]:.4f}', f'{r["own"]:.4f}', f'{f["fraction"]:.4f}',
                      f'{r["fraction"] - f["fraction"]:+.4f}', f'{r["p99"]:.3f}',
                      f'{f["p99"]:.3f}', r['received'], f'{r["cpu"]:.2f}'])
     write_table('joints', f'Many joints, one stamped message per tick ({WINDOW_S:g} s per row)',
                 ['rate [Hz]', 'joints', 'published per tick', 'published', 'fraction of ticks',
-                 'floor: fraction', 'stage - floor', 'period p99 [ms]', 'floor: p99 [ms]',
-                 'received by a client in another process', 'stage CPU [cores]'], rows,
+                 'by its own count', 'floor: fraction', 'stage - floor', 'period p99 [ms]',
+                 'floor: p99 [ms]', 'received by a client in another process',
+                 'stage CPU [cores]'], rows,
                 'As the timing table, measured on the first topic named (joint_states, or '
-                'displacement for the three Float64 topics). Targets: 1000 joints at 1 kHz '
+                'displacement for the three Float64 topics); by its own count: the samples the '
+                'stage reports in diagnostics over the clock span of its ticks (what it does '
+                'while the probe takes a core). Targets: 1000 joints at 1 kHz '
                 'within 0.5 % of the floor; 5 kHz with joint_states only within 1 % of the '
                 'floor; the client receives what was published.')
 

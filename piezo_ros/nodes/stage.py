@@ -171,7 +171,7 @@ class PiezoStageNode(Node):
         guard(self, [name for name, _, _ in PARAMETERS + SERVO],
               lambda v: _check(v, self._joints))
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self._ticks = self._late_ticks = 0
+        self._ticks = self._late_ticks = self._samples = 0
         self._published_ns: int | None = None
         self._tick_clock_ns = 0  # the clock when the last tick read it
         self._timer = self._start_timer(rate_hz)
@@ -210,6 +210,7 @@ class PiezoStageNode(Node):
         if self._runner.t_ns == self._published_ns:
             return  # a tick early on the grid: no new sample, stamps strictly increase
         self._published_ns = self._runner.t_ns
+        self._samples += 1
         stage = self._runner.stage
         if self._pub_states is not None:
             msg = self._state_msg
@@ -348,7 +349,7 @@ class PiezoStageNode(Node):
     def _publish_diagnostics(self) -> None:
         r, f = self._runner, self._filter
         u = r.stage.u
-        values = {'joints': len(self._joints), 'ticks': self._ticks,
+        values = {'joints': len(self._joints), 'ticks': self._ticks, 'samples': self._samples,
                   'late_ticks': self._late_ticks, 'rejected_commands': f.rejected,
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
