@@ -57,7 +57,51 @@ def run(rate_hz: float, n_topics: int) -> dict:
             'bytes': size / max(recorded, 1), 'blocked': blocked}
 
 
+def crash_window(rate_hz: float, flush_interval_s: float = 0.5) -> list:
+    """A SIGKILL while the publisher asks more than the recorder writes: how much of the
+    last data is lost, against flush_interval_s."""
+    from piezo_ros.core.bag import recover_bag
+    tmp = Path(tempfile.mkdtemp(prefix='piezo_crash_'))
+    proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
+                             '-p', f'output:={tmp / "bag"}', '-p', 'topics:=[crash]',
+                             '-p', f'flush_interval_s:={flush_interval_s}'],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    probe = Probe('crash_bench')
+    sent: list[float] = []
+    try:
+        pub = probe.node.create_publisher(Float64, 'crash', KEEP_ALL)
+        probe.spin_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the recorder')
+        probe.spin_for(0.5)
+        start = time.perf_counter()
+        while time.perf_counter() - start < SECONDS:
+            while len(sent) < (time.perf_counter() - start) * rate_hz:
+                try:
+                    pub.publish(Float64(data=float(len(sent))))
+                except _rclpy.RCLError:  # back-pressure from the recorder: try again
+                    break
+                sent.append(time.perf_counter())
+        killed = time.perf_counter()
+        proc.kill()
+        proc.wait()
+    finally:
+        probe.close()
+    kept = recover_bag(tmp / 'bag', tmp / 'recovered').counts.get('/crash', 0)
+    window = killed - sent[kept] if kept < len(sent) else 0.0
+    return [f'{rate_hz:g}', f'{len(sent) / SECONDS:.0f}', len(sent), kept, len(sent) - kept,
+            f'{window:.3f}', f'{flush_interval_s:g}',
+            'yes' if window <= flush_interval_s else 'NO']
+
+
 def main() -> None:
+    write_table('crash_window', 'Recorder crash window: SIGKILL after 3 s of a load the '
+                'recorder cannot keep up with',
+                ['asked [msg/s]', 'sent [msg/s]', 'sent', 'recovered', 'lost',
+                 'lost window [s]', 'flush_interval_s', 'within it'],
+                [crash_window(rate) for rate in (20_000.0, 60_000.0)],
+                'Lost window: from the sending of the first message missing in the recovered '
+                'bag to the kill. The recorder flushes by age during a backlog and holds the '
+                'executor back when the writer falls behind, so what a kill loses came in '
+                'within the last flush interval. Target: <= flush_interval_s.')
     rows = []
     for n_topics in (1, 4):
         best = None

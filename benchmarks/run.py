@@ -14,7 +14,7 @@ def main() -> None:
     bench_startup.main()
     bench_control.main()
     names = ('model_accuracy', 'step_cost', 'joints_model', 'node_timing', 'joints', 'latency',
-             'flood', 'recorder', 'startup', 'closed_loop')
+             'flood', 'recorder', 'crash_window', 'startup', 'closed_loop')
     (OUT / 'README.md').write_text('# Benchmark results\n\n' + '\n'.join(
         (OUT / f'{n}.md').read_text() for n in names))
     print(f'tables written to {OUT}/')
