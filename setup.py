@@ -30,6 +30,7 @@ setup(
             'piezo_bag_recover = piezo_ros.cli.bag_recover:main',
             'piezo_experiment = piezo_ros.cli.experiment:main',
             'piezo_report = piezo_ros.cli.report:main',
+            'piezo_identify = piezo_ros.cli.identify:main',
         ],
     },
 )

@@ -59,3 +59,64 @@ def reference_held(voltage: np.ndarray, dt: float, p: StageParams | None = None)
                        state, [0.0, dt], Dfun=lambda _s, _t: jac,
                        rtol=RTOL / 10, atol=1e-17, mxstep=100000)[-1]
     return x
+
+
+def reference_linear(t_knots: np.ndarray, u_knots: np.ndarray, t_eval: np.ndarray,
+                     p: StageParams) -> np.ndarray:
+    """Displacement at t_eval for a continuous voltage, linear between knots, from rest.
+
+    Eqs 11-12 as one ODE in [x, v, z] (u' constant between knots), integrated by Radau
+    knot to knot and restarted where z crosses zero (the kink of |z|).
+    """
+    def rhs(_t, s, rate):
+        x, v, z = s
+        force = p.k * (p.d * u_at(_t) - z) + p.f_ext
+        return [v, (force - p.b * v - p.k * x) / p.m,
+                p.alpha * p.d * rate - p.beta * abs(rate) * z - p.gamma * rate * abs(z)]
+
+    def u_at(t):
+        return np.interp(t, t_knots, u_knots)
+
+    def crossing(_t, s, _rate):
+        return s[2]
+
+    state = np.array([p.f_ext / p.k, 0.0, 0.0])  # at rest at 0 V before the first knot
+    out = np.full(len(t_eval), np.nan)
+    t_eval = np.asarray(t_eval, float)
+    for a, b, ua, ub in zip(t_knots[:-1], t_knots[1:], u_knots[:-1], u_knots[1:]):
+        rate = (ub - ua) / (b - a)
+        t = a
+        while t < b:
+            inside = (t_eval >= t) & (t_eval <= b)
+            sol = solve_ivp(rhs, (t, b), state, method='Radau', args=(rate,), rtol=RTOL,
+                            atol=[1e-17, 1e-14, 1e-17], events=crossing,
+                            t_eval=t_eval[inside], dense_output=False)
+            if sol.t_events[0].size and sol.t_events[0][-1] > t + 1e-12:
+                t_cross = sol.t_events[0][-1]
+                keep = sol.t <= t_cross
+                out[np.flatnonzero(inside)[:keep.sum()]] = sol.y[0, keep]
+                state = sol.y_events[0][-1].copy()
+                state[2] = 0.0
+                t = t_cross
+                continue
+            out[inside] = sol.y[0]
+            state, t = sol.y[:, -1], b
+    return out
+
+
+def triangles_recorded(p: StageParams, rate_hz: float,
+                       amplitudes=(60.0, 100.0, 80.0, 70.0, 90.0), noise_m: float = 0.0,
+                       seed: int = 0, tail_s: float = 0.2):
+    """What a data recorder sampling a continuous drive would export: 1 Hz triangles, one
+    per amplitude, then a rest; the displacement from `reference_linear`, plus seeded white
+    noise. Returns (t, u, x)."""
+    t_knots, u_knots = [0.0], [0.0]
+    for i, a in enumerate(amplitudes):
+        t_knots += [i + 0.5, i + 1.0]
+        u_knots += [a, 0.0]
+    t_knots.append(len(amplitudes) + tail_s)
+    u_knots.append(0.0)
+    t = np.arange(int(round(t_knots[-1] * rate_hz)) + 1) / rate_hz
+    x = reference_linear(np.array(t_knots), np.array(u_knots), t, p)
+    x = x + noise_m * np.random.default_rng(seed).standard_normal(t.size)
+    return t, np.interp(t, t_knots, u_knots), x

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import fields
 from pathlib import Path
 
 import rclpy
@@ -34,22 +35,25 @@ class ExperimentRun:
     """Starts recorder, stage and waveform, plays the waveform, closes the bag."""
 
     def __init__(self, out: Path, amplitude: float, frequency_hz: float, cycles: int,
-                 rate_hz: float, log_dir: Path, stage_params: tuple[str, ...] = ()) -> None:
+                 rate_hz: float, log_dir: Path, stage_params: tuple[str, ...] = (),
+                 waveform_file: Path | None = None, duration_s: float = 0.0) -> None:
         if out.exists():
             raise ExperimentError(f'{out} exists already, not overwriting')
         self.out, self.log_dir = out, log_dir
+        # a file's parameters yield to -p overrides: pass the triangle's only without one
+        shape = (['--params-file', str(waveform_file)] if waveform_file else
+                 ['-p', 'shape:=triangle', '-p', f'amplitude:={float(amplitude)}',
+                  '-p', f'frequency_hz:={float(frequency_hz)}', '-p', f'cycles:={cycles}'])
         self.nodes = {
             'recorder': ['piezo_ros.nodes.recorder', '-p', f'output:={out}',
                          '-p', f'topics:=[{",".join(TOPICS)}]'],
             'stage': ['piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}', *stage_params],
-            'waveform': ['piezo_ros.nodes.waveform', '-p', 'shape:=triangle',
-                         '-p', f'amplitude:={float(amplitude)}',
-                         '-p', f'frequency_hz:={float(frequency_hz)}', '-p', f'cycles:={cycles}',
+            'waveform': ['piezo_ros.nodes.waveform', *shape,
                          '-p', f'rate_hz:={rate_hz}', '-p', 'autostart:=false',
                          '-p', 'exit_when_done:=true'],
         }
         self.procs: dict[str, subprocess.Popen] = {}
-        self.timeout_s = 30.0 + cycles / frequency_hz
+        self.timeout_s = 30.0 + (duration_s or cycles / frequency_hz)
 
     def run(self) -> Path:
         """Run it and return the bag directory."""
@@ -151,15 +155,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--joint-names', nargs='+', metavar='NAME',
                         help='joints of the stage, all driven by the same voltage')
     parser.add_argument('--alpha', nargs='+', type=float, help='alpha of each joint')
+    parser.add_argument('--params-file', type=Path,
+                        help="the stage's parameters (a piezo_stage --params-file, such as "
+                             "piezo_identify writes)")
+    parser.add_argument('--waveform-params', type=Path,
+                        help='a piezo_waveform --params-file instead of the triangle '
+                             '(config/identify_steps.yaml, say)')
     args = parser.parse_args(argv)
     try:  # the nodes would refuse these too, but only after the processes started
-        Waveform(amplitude=args.amplitude, frequency_hz=args.frequency_hz, cycles=args.cycles)
+        wave = (_waveform_file(args.waveform_params) if args.waveform_params else
+                Waveform(amplitude=args.amplitude, frequency_hz=args.frequency_hz,
+                         cycles=args.cycles))
         validate_rate(args.rate_hz)
-        if args.cycles < 1:
-            raise ParameterError(f'cycles must be >= 1, got {args.cycles}')
+        if wave.cycles < 1:
+            raise ParameterError(f'cycles must be >= 1, got {wave.cycles}')
+        if args.params_file and not args.params_file.is_file():
+            raise ParameterError(f'--params-file {args.params_file}: no such file')
     except ParameterError as exc:
         parser.error(str(exc))  # one line, exit status 2
-    stage: list[str] = []
+    stage: list[str] = ['--params-file', str(args.params_file)] if args.params_file else []
     if args.joint_names:  # quoted, so that y or no stay strings (ROS parameters are YAML)
         stage += ['-p', 'joint_names:=[' + ', '.join(f"'{n}'" for n in args.joint_names) + ']']
     if args.alpha:
@@ -167,13 +181,30 @@ def main(argv: list[str] | None = None) -> int:
     try:
         bag = ExperimentRun(args.out, args.amplitude, args.frequency_hz, args.cycles,
                             args.rate_hz, args.log_dir or args.out.parent / 'logs',
-                            tuple(stage)).run()
+                            tuple(stage), args.waveform_params, wave.duration_s).run()
     except ExperimentError as exc:
         print(f'piezo_experiment: {exc}', file=sys.stderr)
         return 1
-    print(f'piezo_experiment: {args.amplitude:g} V, {args.frequency_hz:g} Hz, '
-          f'{args.cycles} cycle(s) recorded in {bag}')
+    print(f'piezo_experiment: {wave.shape}, {wave.duration_s:g} s recorded in {bag}')
     return 0
+
+
+def _waveform_file(path: Path) -> Waveform:
+    """The waveform a piezo_waveform --params-file describes (checked before any start).
+
+    Raises:
+        ParameterError: If the file is missing, not such a file, or its values are invalid.
+    """
+    import yaml
+
+    try:
+        values = yaml.safe_load(path.read_text())[names.WAVEFORM_NODE]['ros__parameters']
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise ParameterError(f'--waveform-params {path}: not a piezo_waveform parameter '
+                             f'file ({type(exc).__name__}: {exc})') from None
+    known = {f.name for f in fields(Waveform)}
+    return Waveform(**{k: (tuple(v) if k == 'levels' else v) for k, v in values.items()
+                       if k in known})
 
 
 if __name__ == '__main__':

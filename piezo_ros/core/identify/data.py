@@ -1,0 +1,177 @@
+"""Recordings to fit: a bag of the stage, or a CSV export of a lab's data recorder.
+
+Each reader checks what a fit needs (finite samples, increasing and uniform time, enough
+samples, a voltage that moves) and raises `InputError` with the file and the reason.
+"""
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from piezo_ros.core import names
+from piezo_ros.core.bag import BagError, JointStates, read_joint_states
+from piezo_ros.core.identify.fit import Record
+from piezo_ros.core.identify.simulate import Events, Sampled
+
+COLUMNS = ('time_s', 'voltage_v', 'displacement_m')
+UNITS = {'time': {'s': 1.0, 'ms': 1e-3, 'us': 1e-6},
+         'voltage': {'V': 1.0, 'mV': 1e-3, 'kV': 1e3},
+         'displacement': {'m': 1.0, 'mm': 1e-3, 'um': 1e-6, 'nm': 1e-9}}
+MIN_SAMPLES = 100
+GRID_TOLERANCE = 1e-3  # of a sample period: how far a sample time may sit off its grid
+
+
+class InputError(ValueError):
+    """A recording that cannot be fitted; the message names the file and the reason."""
+
+
+def _check_grid(where: str, t: np.ndarray) -> tuple[float, np.ndarray]:
+    """The sample period and each sample's index on a uniform grid (gaps allowed)."""
+    steps = np.diff(t)
+    if np.any(steps <= 0.0):
+        i = int(np.flatnonzero(steps <= 0.0)[0])
+        raise InputError(f'{where}: time does not increase at sample {i + 1} '
+                         f'({t[i]!r} then {t[i + 1]!r})')
+    dt = float(np.min(steps))
+    index = np.round((t - t[0]) / dt)
+    off = np.abs((t - t[0]) / dt - index)
+    if off.max() > GRID_TOLERANCE:
+        i = int(np.argmax(off))
+        raise InputError(f'{where}: the samples are not on a uniform grid (sample {i} is '
+                         f'{off[i]:.3g} of a period off); resample it first')
+    return dt, index.astype(np.int64)
+
+
+def _check_signal(where: str, u: np.ndarray, x: np.ndarray) -> None:
+    if u.size < MIN_SAMPLES:
+        raise InputError(f'{where}: {u.size} samples, too few to fit (at least {MIN_SAMPLES})')
+    if np.ptp(u) == 0.0:
+        raise InputError(f'{where}: the voltage is constant ({u[0]:g} V): no excitation')
+    if np.ptp(x) == 0.0:
+        raise InputError(f'{where}: the displacement is constant: nothing to fit')
+
+
+def read_csv(path: str | Path, columns: Sequence[str] = COLUMNS, hold: str = 'linear',
+             units: dict[str, str] | None = None) -> Record:
+    """A data-recorder export: a header row, then time, voltage and displacement columns.
+
+    Args:
+        path: The CSV file.
+        columns: Names of the time, voltage and displacement columns in the header.
+        hold: How the voltage moves between samples, 'linear' or 'zoh'.
+        units: Units of 'time', 'voltage' and 'displacement' (keys of UNITS; SI default).
+
+    Raises:
+        InputError: If the file is missing or damaged, or the data cannot be fitted.
+    """
+    path = Path(path)
+    units = {**{'time': 's', 'voltage': 'V', 'displacement': 'm'}, **(units or {})}
+    for kind, unit in units.items():
+        if unit not in UNITS[kind]:
+            raise InputError(f'{kind} unit must be one of {", ".join(UNITS[kind])}, '
+                             f'got {unit!r}')
+    try:
+        with open(path, newline='') as stream:
+            rows = list(csv.reader(stream))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f'{path}: cannot be read ({exc})') from exc
+    if not rows:
+        raise InputError(f'{path}: empty file')
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise InputError(f'{path}: no column {", ".join(missing)} in the header '
+                         f'({", ".join(header)}); name them with --columns')
+    cols = [header.index(c) for c in columns]
+    data = np.empty((len(rows) - 1, 3))
+    for line, row in enumerate(rows[1:], start=2):
+        try:
+            data[line - 2] = [float(row[c]) for c in cols]
+        except (ValueError, IndexError):
+            raise InputError(f'{path}: line {line} is not three numbers in the named '
+                             f'columns: {",".join(row)[:80]!r}') from None
+    bad = ~np.all(np.isfinite(data), axis=1)
+    if bad.any():
+        raise InputError(f'{path}: line {int(np.flatnonzero(bad)[0]) + 2} holds NaN or Inf '
+                         f'({int(bad.sum())} such rows)')
+    t = data[:, 0] * UNITS['time'][units['time']]
+    u = data[:, 1] * UNITS['voltage'][units['voltage']]
+    x = data[:, 2] * UNITS['displacement'][units['displacement']]
+    _check_signal(str(path), u, x)
+    dt, index = _check_grid(str(path), t)
+    if np.any(np.diff(index) != 1):
+        raise InputError(f'{path}: samples are missing (a gap after sample '
+                         f'{int(np.flatnonzero(np.diff(index) != 1)[0])}); resample it first')
+    return Record(path.name, Sampled(u, dt, hold), x, t - t[0], u)
+
+
+def read_bag(path: str | Path, joint: str | None = None,
+             warn=print) -> list[Record]:
+    """Records of a bag written by piezo_recorder: x from `joint_states`, the input from
+    `applied_commands` (the exact instants), one record per joint (or only `joint`).
+
+    Without a replayable `applied_commands` the voltage is taken from `joint_states`
+    effort, as applied half a sample before it (where a command between two samples
+    arrives on average): each command then acts up to half a sample off, and `warn` says
+    so.
+
+    Raises:
+        InputError: If the bag or its joint_states is missing or damaged, or the joint is
+            unknown.
+    """
+    path = Path(path)
+    try:
+        states = read_joint_states(path, names.JOINT_STATES)
+    except BagError as exc:
+        raise InputError(f'{path}: {exc}') from None
+    joints = list(states.names)
+    if joint is not None and joint not in joints:
+        raise InputError(f'{path}: no joint {joint!r} (the bag has {", ".join(joints)})')
+    t_ns = states.stamps_ns
+    dt, index = _check_grid(f'{path} joint_states', (t_ns - t_ns[0]) * 1e-9)
+    events = _events(path, states, warn)
+    out = []
+    for j, name in enumerate(joints):
+        if joint is not None and name != joint:
+            continue
+        x, u = states.position[:, j], states.effort[:, j]
+        label = path.name if len(joints) == 1 else f'{path.name}:{name}'
+        _check_signal(f'{path} joint {name}', u, x)
+        if events is None and not abs(x[0]) <= 1e-3 * np.ptp(x):
+            raise InputError(f'{path} joint {name}: joint_states does not start at rest, so '
+                             'it cannot be fitted without the applied_commands timeline')
+        if events is None:  # a sample's voltage arrived since the one before: mid-way, say
+            excitation = Events((index - 0.5) * dt, u, 0.0, dt, index)
+        else:
+            t_events, volts = events
+            excitation = Events((t_events - t_ns[0]) * 1e-9, volts[:, j], 0.0, dt, index)
+        out.append(Record(label, excitation, x, (t_ns - t_ns[0]) * 1e-9, u))
+    return out
+
+
+def _events(path: Path, states: JointStates, warn) -> tuple[np.ndarray, np.ndarray] | None:
+    """The applied voltages from the last return to rest before the first sample, or None
+    (with a warning) where the bag has no such timeline."""
+    try:
+        applied = read_joint_states(path, names.APPLIED_COMMANDS)
+    except BagError as exc:
+        warn(f'{path}: {exc}; taking the voltage from joint_states effort, as applied half '
+             'a sample before each sample (commands then act up to half a sample off)')
+        return None
+    rest = ~np.isnan(applied.position[:, 0])
+    first = states.stamps_ns[0]
+    before = np.flatnonzero(rest & (applied.stamps_ns <= first))
+    later = np.flatnonzero(rest & (applied.stamps_ns > first))
+    if applied.names != states.names or not before.size or later.size:
+        why = ('its joints differ from joint_states' if applied.names != states.names else
+               'the stage was reset during the recording' if later.size else
+               'no return to rest before the first sample (the recording started late, or '
+               'the history was longer than the topic keeps)')
+        warn(f'{path}: applied_commands cannot be replayed exactly: {why}; taking the '
+             'voltage from joint_states effort, as applied half a sample before each sample')
+        return None
+    keep = slice(int(before[-1]), None)
+    return applied.stamps_ns[keep], applied.effort[keep]
