@@ -47,7 +47,12 @@ demo: venv
 	$(BIN)/piezo_report $(OUT)/xyz_100V_1Hz --out $(OUT)/xyz
 	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \
 	$(BIN)/python -m piezo_ros.cli.closed_loop --through-nodes --out $(OUT)/closed_loop
-	@echo "make demo: bags, figures (PNG), results.md and results.csv are in $(OUT)"
+	$(BIN)/piezo_identify $(OUT)/triangle_80V_1Hz $(OUT)/triangle_100V_1Hz \
+		--holdout $(OUT)/triangle_90V_1Hz --out $(OUT)/identified_triangles.yaml
+	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \
+	$(BIN)/piezo_experiment --waveform-params config/identify_steps.yaml --out $(OUT)/steps
+	$(BIN)/piezo_identify $(OUT)/steps --out $(OUT)/identified_steps.yaml
+	@echo "make demo: bags, figures (PNG), results.md and results.csv, identified_*.yaml/.md are in $(OUT)"
 
 # benchmarks, not tests: tables printed and written under runs/bench (about 10 minutes;
 # QUICK=1: every row once with short windows, about 3 minutes)

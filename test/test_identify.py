@@ -146,13 +146,18 @@ def test_fit_of_noiseless_data_returns_the_parameters(stage):
     assert max(errors.values()) <= 1e-4, errors
 
 
-def test_a_joint_fit_of_80_and_100_volts_predicts_90_volts():
-    p = STAGES['softening']
+@pytest.mark.parametrize('stage', sorted(STAGES))
+def test_a_joint_fit_of_80_and_100_volts_predicts_90_volts(stage):
+    """Five cycles of one amplitude each: the slow data that once let the solver trade the
+    fast pole for the hysteresis (b/m -> inf, gamma 28 % off)."""
+    p = STAGES[stage]
     records = {}
     for a in (80.0, 90.0, 100.0):
         t, u, x = triangles_recorded(p, 1000.0, amplitudes=(a,) * 5, noise_m=5e-9, seed=int(a))
         records[a] = Record(f'{a:g} V', Sampled(u, 1e-3), x, t, u)
     result = fit([records[80.0], records[100.0]])
+    errors = relative_errors(result, p)
+    assert all(errors[n] <= 0.005 for n in SHARP), errors
     assert rms_percent(result.params, records[90.0]) <= 0.2
     assert rms_percent(StageParams(), records[90.0]) > 1.0  # Table 1 would not
 

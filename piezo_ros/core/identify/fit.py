@@ -97,8 +97,9 @@ class Fit:
 class _Coordinates:
     """The solver's coordinates theta <-> the physical parameters, given what is held."""
 
-    def __init__(self, mass: float, fixed: dict[str, float]) -> None:
-        self.mass, self.fixed = mass, fixed
+    def __init__(self, mass: float, fixed: dict[str, float],
+                 fast: float | None = None) -> None:
+        self.mass, self.fixed, self.fast = mass, fixed, fast  # fast: ln(b/m) held, or None
         self.names = [n for n in ('k/b', 'b/m', 'd', 'alpha', 'beta', 'gamma/beta', 'offset')
                       if self._free(n)]
 
@@ -106,7 +107,7 @@ class _Coordinates:
         if name == 'k/b':
             return 'k' not in self.fixed or 'b' not in self.fixed
         if name == 'b/m':
-            return not {'b', 'k'} & set(self.fixed)
+            return not {'b', 'k'} & set(self.fixed) and self.fast is None
         return {'gamma/beta': 'gamma', 'offset': 'f_ext'}.get(name, name) not in self.fixed
 
     def physical(self, theta: np.ndarray) -> StageParams:
@@ -119,7 +120,7 @@ class _Coordinates:
         elif 'k' in f:
             b, k = f['k'] / math.exp(t['k/b']), f['k']
         else:
-            b = self.mass * math.exp(t['b/m'])
+            b = self.mass * math.exp(t.get('b/m', self.fast))
             k = b * math.exp(t['k/b'])
         beta = f['beta'] if 'beta' in f else math.exp(t['beta'])
         values = dict(
@@ -226,8 +227,6 @@ def fit(records: Sequence[Record], mass: float = StageParams().m,
     Raises:
         FitError: If a name to hold is unknown, or the solver does not converge.
     """
-    from scipy.optimize import least_squares
-
     started = time.perf_counter()
     fixed = dict(fixed or {})
     unknown = set(fixed) - set(FITTED)
@@ -270,13 +269,17 @@ def fit(records: Sequence[Record], mass: float = StageParams().m,
         return np.stack(cols, 1)
 
     start = seed(records, mass, fixed)
-    theta0 = np.clip(coords.theta(start), *coords.bounds())
-    result = least_squares(residual, theta0, jac=jacobian, bounds=coords.bounds(),
-                           method='trf', x_scale='jac', ftol=TOLERANCE, xtol=TOLERANCE,
-                           gtol=TOLERANCE, max_nfev=MAX_EVALUATIONS)
-    if result.status <= 0:
-        raise FitError(f'the fit did not converge: {result.message} '
-                       f'({result.nfev} evaluations)')
+    evaluations = 0
+    if 'b/m' in coords.names:
+        # first with the fast pole held at the seed's: slow data hardly see it, and from a
+        # rough start the solver could trade it for the others and drift off to b/m -> inf
+        coords = _Coordinates(mass, fixed, math.log(start.b / start.m))
+        result = _solve(residual, jacobian, coords, coords.theta(start), 1e-8)
+        evaluations += result.nfev
+        start = coords.physical(result.x)
+        coords = _Coordinates(mass, fixed)
+    result = _solve(residual, jacobian, coords, coords.theta(start), TOLERANCE)
+    evaluations += result.nfev
     best = coords.physical(result.x)
     dof = max(measured.size - result.x.size, 1)
     noise = math.sqrt(2.0 * result.cost / dof)
@@ -309,8 +312,22 @@ def fit(records: Sequence[Record], mass: float = StageParams().m,
     return Fit(best, dict(zip(names, sigma.tolist())),
                {(a, b): float(corr[i, j]) for i, a in enumerate(names)
                 for j, b in enumerate(names) if i < j},
-               tuple(names), rms, iteration[0], int(result.nfev),
+               tuple(names), rms, iteration[0], int(evaluations),
                time.perf_counter() - started, result.message, noise / UM, start)
+
+
+def _solve(residual, jacobian, coords: _Coordinates, theta0: np.ndarray, tolerance: float):
+    """least_squares to the tolerance, or FitError: never a silent stop short."""
+    from scipy.optimize import least_squares
+
+    result = least_squares(residual, np.clip(theta0, *coords.bounds()), jac=jacobian,
+                           bounds=coords.bounds(), method='trf', x_scale='jac',
+                           ftol=tolerance, xtol=tolerance, gtol=tolerance,
+                           max_nfev=MAX_EVALUATIONS)
+    if result.status <= 0:
+        raise FitError(f'the fit did not converge: {result.message} '
+                       f'({result.nfev} evaluations)')
+    return result
 
 
 def predict(p: StageParams, record: Record) -> np.ndarray:
