@@ -32,5 +32,6 @@ setup(
             'piezo_report = piezo_ros.cli.report:main',
             'piezo_identify = piezo_ros.cli.identify:main',
         ],
+        'pytest11': ['piezo_ros = piezo_ros.testing'],
     },
 )

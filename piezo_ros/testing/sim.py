@@ -1,0 +1,310 @@
+"""`Sim`: the virtual stage and a user's own nodes in deterministic lockstep, in-process.
+
+One rclpy context (the default one, so that any node class works unchanged) on a DDS
+domain of the test's own, one executor, and a simulated clock that this object publishes
+on /clock. `advance` steps the clock by whole periods; after each step it runs every
+callback that became ready (the nodes' clock updates, their due timers, and every
+message published in response, hop after hop) until none is left. Only then does the
+next step begin, so a run depends on simulated time alone: the same test gives the same
+messages on any machine load.
+
+Messages cross DDS: in one process Fast DDS hands a message to each reader's history as
+it is published, and the reader's event joins the executor's queue then. The executor is
+rclpy's EventsExecutor (its queue is in order, and it runs about twice as fast as the
+SingleThreadedExecutor); "nothing left" is a marker message the sim sends itself coming
+out of the queue first, with no timer of any node due.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Empty
+
+from piezo_ros.testing.collect import Collector
+from piezo_ros.testing.domains import DomainLease
+
+DISCOVERY_TIMEOUT_S = 20.0  # wall time for nodes of one process to find each other
+SETTLE_TIMEOUT_S = 30.0  # wall time one step may take before the sim gives up
+MARKER = '_piezo_sim_settled'
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class LockstepError(AssertionError):
+    """The simulation could not hold its lockstep, or a condition was not reached."""
+
+
+class Sim:
+    """The simulated world of one test: create nodes from it, add your own, advance time.
+
+    Attributes:
+        period_s: The lockstep's step [s]; the first stage's 1 / rate_hz, else 1 ms.
+        domain_id: The test's own ROS_DOMAIN_ID.
+        tmp_path: Where `recorder` writes bags.
+    """
+
+    def __init__(self, tmp_path: Path, period_s: float | None = None) -> None:
+        self.tmp_path = Path(tmp_path)
+        self._lease = DomainLease.acquire()
+        self.domain_id = self._lease.domain_id
+        self._env = {k: os.environ.get(k) for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE',)}
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        try:
+            if rclpy.ok():
+                raise LockstepError('rclpy is initialised already: the sim fixture owns the '
+                                    'default context of its test; do not call rclpy.init()')
+            rclpy.init(domain_id=self.domain_id)
+            self.executor = EventsExecutor()
+            self._nodes: list[Node] = []
+            self._own = Node('piezo_sim', start_parameter_services=False, enable_rosout=False)
+            self._clock_pub = self._own.create_publisher(Clock, '/clock', RELIABLE)
+            self._marker_pub = self._own.create_publisher(Empty, MARKER, RELIABLE)
+            self._own.create_subscription(Empty, MARKER, self._on_marker, RELIABLE)
+            self._marked = False
+            self.executor.add_node(self._own)
+        except BaseException:
+            self._release()
+            raise
+        self._ns = 0
+        self._period_ns = None if period_s is None else _to_ns(period_s, 'period_s')
+        self._matched: set[tuple[int, ...]] = set()
+        self._recorders: list[Node] = []
+
+    # --- time ------------------------------------------------------------------------
+
+    @property
+    def period_s(self) -> float:
+        return (self._period_ns or 1_000_000) * 1e-9
+
+    @property
+    def node(self) -> Node:
+        """The sim's own node, for a test's publishers and subscriptions."""
+        return self._own
+
+    @property
+    def time_s(self) -> float:
+        """The simulated time now [s]."""
+        return self._ns * 1e-9
+
+    def advance(self, seconds: float) -> None:
+        """Step simulated time by `seconds` (a whole number of periods), in lockstep."""
+        period = self._period_ns or 1_000_000
+        steps = _to_ns(seconds, 'seconds') / period
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError(f'advance({seconds}) is not a whole number of {period * 1e-9} s '
+                             'periods')
+        for _ in range(round(steps)):
+            self.step()
+
+    def step(self) -> None:
+        """One period: publish the clock, then run everything it sets off to quiescence."""
+        self._connect()
+        self._ns += self._period_ns or 1_000_000
+        self._clock_pub.publish(Clock(clock=_stamp(self._ns)))
+        self._settle()
+
+    def run_until(self, predicate: Callable[[], bool], timeout_s: float,
+                  what: str = 'the condition') -> float:
+        """Step until predicate() holds; the simulated time it took [s].
+
+        Raises:
+            LockstepError: If timeout_s of simulated time pass first.
+        """
+        start = self._ns
+        limit = start + _to_ns(timeout_s, 'timeout_s')
+        while not predicate():
+            if self._ns >= limit:
+                raise LockstepError(f'{what} was not reached within {timeout_s:g} s of '
+                                    f'simulated time (t = {self.time_s:.6f} s)')
+            self.step()
+        return (self._ns - start) * 1e-9
+
+    # --- nodes ---------------------------------------------------------------------
+
+    def add(self, node: Node) -> Node:
+        """Run a node of any class in the lockstep: it is switched to sim time."""
+        if node.context is not self._own.context:
+            raise LockstepError(f'node {node.get_name()} belongs to another rclpy context: '
+                                'create it without context= inside the test')
+        if not node.has_parameter('use_sim_time'):
+            node.declare_parameter('use_sim_time', True)
+        node.set_parameters([Parameter('use_sim_time', value=True)])
+        self.executor.add_node(node)
+        self._nodes.append(node)
+        self._matched.clear()
+        return node
+
+    def _make(self, factory, parameters: dict[str, Any]) -> Node:
+        overrides = [Parameter('use_sim_time', value=True)] + [
+            Parameter(k, value=v) for k, v in parameters.items()]
+        return self.add(factory(parameter_overrides=overrides))
+
+    def stage(self, **parameters: Any) -> Node:
+        """A piezo_stage node; the first one sets the lockstep's period to its 1 / rate_hz."""
+        from piezo_ros.nodes.stage import PiezoStageNode
+
+        node = self._make(PiezoStageNode, {'realtime': False, **parameters})
+        if self._period_ns is None:
+            rate = node.get_parameter('rate_hz').value
+            self._period_ns = _to_ns(1.0 / rate, 'period')
+        return node
+
+    def waveform(self, **parameters: Any) -> Node:
+        """A piezo_waveform node (it starts when its start service is called, or autostart)."""
+        from piezo_ros.nodes.waveform import WaveformNode
+
+        return self._make(WaveformNode, {'realtime': False, **parameters})
+
+    def controller(self, **parameters: Any) -> Node:
+        """A piezo_controller node."""
+        from piezo_ros.nodes.controller import ControllerNode
+
+        return self._make(ControllerNode, parameters)
+
+    def recorder(self, topics: list[str], name: str = 'bag', **parameters: Any) -> Node:
+        """A piezo_recorder node writing tmp_path / name; closed when the test ends (or by
+        `close_recorders`), so a failing test leaves its bag to look at."""
+        from piezo_ros.nodes.recorder import RecorderNode
+
+        node = self._make(RecorderNode, {'output': str(self.tmp_path / name),
+                                         'topics': list(topics), **parameters})
+        self._recorders.append(node)
+        return node
+
+    def close_recorders(self) -> None:
+        """Close every recorder's bag (it is complete on disk after this)."""
+        for node in self._recorders:
+            node.close()
+        self._recorders.clear()
+
+    # --- helpers -------------------------------------------------------------------
+
+    def collect(self, topic: str, msg_type=None, depth: int = 100_000) -> Collector:
+        """Every message of a topic from now on, as numpy arrays (see Collector)."""
+        from sensor_msgs.msg import JointState
+
+        collector = Collector(self, self._own, topic, msg_type or JointState, depth)
+        self._matched.clear()
+        return collector
+
+    def wait_for_match(self, entity, count: int = 1,
+                       timeout_s: float = DISCOVERY_TIMEOUT_S) -> None:
+        """Spin (in wall time, simulated time stands still) until a publisher has `count`
+        subscriptions, or a subscription `count` publishers."""
+        counter = (entity.get_subscription_count if hasattr(entity, 'get_subscription_count')
+                   else entity.get_publisher_count)
+        self._wait(lambda: counter() >= count, timeout_s,
+                   f'{entity.topic_name} to match {count} endpoint(s)')
+
+    def _connect(self) -> None:
+        """Before the first step after a change: every publisher of the sim's nodes matched
+        to every subscription of theirs on its topic (discovery takes wall time)."""
+        nodes = [self._own] + self._nodes
+        key = tuple(id(n) for n in nodes) + tuple(
+            len(list(n.subscriptions)) + len(list(n.publishers)) for n in nodes)
+        if key in self._matched:
+            return
+        wanted: dict[str, int] = {}
+        for node in nodes:
+            for sub in node.subscriptions:
+                wanted[sub.topic_name] = wanted.get(sub.topic_name, 0) + 1
+        offered: dict[str, int] = {}
+        for node in nodes:
+            for pub in node.publishers:
+                offered[pub.topic_name] = offered.get(pub.topic_name, 0) + 1
+        # both ends: a reader that has not matched a writer yet drops its messages
+        for node in nodes:
+            for pub in node.publishers:
+                self._wait(lambda p=pub: p.get_subscription_count() >= wanted.get(
+                    p.topic_name, 0), DISCOVERY_TIMEOUT_S,
+                    f'the subscriptions of {pub.topic_name} to match')
+            for sub in node.subscriptions:
+                self._wait(lambda s=sub: s.get_publisher_count() >= offered.get(
+                    s.topic_name, 0), DISCOVERY_TIMEOUT_S,
+                    f'the publishers of {sub.topic_name} to match')
+        self._matched = {key}
+
+    def _wait(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > deadline:
+                raise LockstepError(f'timed out after {timeout_s:g} s (wall) waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def _on_marker(self, _msg: Empty) -> None:
+        self._marked = True
+
+    def _settle(self) -> None:
+        """Spin until the marker comes out of an otherwise empty queue and no timer is due."""
+        timers = [t for n in self._nodes for t in n.timers]
+        spin = self.executor.spin_once
+        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        while True:
+            # a due timer's event comes from the executor's timer thread: wait for it
+            while any(t.is_ready() for t in timers):
+                spin(timeout_sec=0.0)
+                self._check(deadline)
+            self._marked = False
+            self._marker_pub.publish(Empty())
+            spin(timeout_sec=0.0)
+            if self._marked and not any(t.is_ready() for t in timers):
+                return
+            while not self._marked:  # work was queued before the marker: run it, try again
+                spin(timeout_sec=0.0)
+                self._check(deadline)
+
+    def _check(self, deadline: float) -> None:
+        if time.monotonic() > deadline:
+            raise LockstepError(f'one step did not settle within {SETTLE_TIMEOUT_S:g} s of '
+                                f'wall time (t = {self.time_s:.6f} s): a callback that '
+                                'keeps publishing to itself?')
+
+    # --- teardown ------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Close the bags, destroy every node and the context, free the domain."""
+        try:
+            for node in self._recorders:
+                try:
+                    node.close()
+                except Exception:  # the test's own failure is the one to report
+                    pass
+            for node in self._nodes + [self._own]:
+                self.executor.remove_node(node)
+                node.destroy_node()
+            self.executor.shutdown()
+        finally:
+            rclpy.try_shutdown()
+            self._release()
+
+    def _release(self) -> None:
+        for k, v in self._env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        self._lease.release()
+
+
+def _to_ns(seconds: float, what: str) -> int:
+    if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
+        raise ValueError(f'{what} must be a positive finite number of seconds, got {seconds!r}')
+    return int(round(seconds * 1e9))
+
+
+def _stamp(ns: int):
+    from builtin_interfaces.msg import Time
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+__all__ = ['LockstepError', 'Sim']

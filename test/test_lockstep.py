@@ -1,0 +1,39 @@
+"""The lockstep of `piezo_ros.testing` in this process: what simulated time means."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from std_msgs.msg import Float64
+
+
+def test_the_lockstep_holds_whatever_the_wall_clock(sim):
+    """Simulated time only moves with advance: stamps are the steps, however long a step
+    took in wall time."""
+    sim.stage(rate_hz=2000.0)
+    states = sim.collect('joint_states')
+    sim.advance(0.005)
+    time.sleep(0.05)  # wall time passes; simulated time does not
+    sim.advance(0.005)
+    t = states.joint_states().t
+    assert sim.period_s == 0.0005
+    # the stage starts at its first tick (0.5 ms) and samples from the next one on
+    assert len(t) == 19 and abs(t[0] - 0.001) < 1e-12 and abs(t[-1] - 0.01) < 1e-12
+    assert max(abs(t[1:] - t[:-1] - 0.0005)) < 1e-12
+
+
+def test_a_chain_of_hops_completes_within_each_step(sim):
+    """The stage's sample, a controller's command and the stage applying it: all within the
+    step that sample belongs to, so the command's applied instant is the sample's."""
+    sim.stage(rate_hz=1000.0)
+    sim.controller()
+    applied = sim.collect('applied_commands')
+    position = sim.node.create_publisher(Float64, 'position', 10)
+    sim.advance(0.002)
+    position.publish(Float64(data=10e-6))
+    sim.advance(0.02)
+    a = applied.joint_states()
+    moves = a.t[np.isnan(a.position[:, 0])]
+    assert len(moves) >= 19
+    # each command answers the sample stamped at its own instant, on the 1 ms grid
+    assert np.allclose(moves * 1e3, np.round(moves * 1e3), atol=1e-9)
