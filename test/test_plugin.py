@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy  # noqa: F401  imported before pytester's snapshot of sys.modules, never again
