@@ -18,6 +18,7 @@ from std_srvs.srv import Trigger
 
 from benchmarks.common import QUICK, write_table
 from benchmarks.procs import Probe, cpu_seconds, rss_kib, start, stop
+from piezo_ros.nodes.spin import RCLError
 
 WINDOW_S = 2.0 if QUICK else 10.0
 PRIORITY = 50  # the stage's default realtime_priority
@@ -167,9 +168,17 @@ def flood(priority: int, rate_hz: float = 10_000.0) -> list:
         probe.spin_for(1.0)  # the recorder subscribes to the stage's topics as it finds them
         first, rss0 = dict(diag[-1]), rss_kib(stage.pid)
         n, batch, t0 = int(rate_hz * WINDOW_S), 10, time.perf_counter()
+        refused = 0
         for i in range(0, n, batch):
             for j in range(i, i + batch):
-                pub.publish(Float64(data=50.0 + 40.0 * np.sin(j * 1e-3)))
+                msg = Float64(data=50.0 + 40.0 * np.sin(j * 1e-3))
+                while True:  # a KEEP_ALL writer whose readers stall refuses after 100 ms
+                    try:
+                        pub.publish(msg)
+                        break
+                    except RCLError:
+                        refused += 1
+                        probe.executor.spin_once(timeout_sec=0.001)
             probe.executor.spin_once(timeout_sec=0)
             time.sleep(max(0.0, t0 + (i + batch) / rate_hz - time.perf_counter()))
         pub.wait_for_all_acked()
@@ -188,7 +197,7 @@ def flood(priority: int, rate_hz: float = 10_000.0) -> list:
             int(last['late_ticks'] - first['late_ticks']),
             f'{(first["stamp"] - first["model_time_s"]) * 1e3:.3f}',
             f'{(last["stamp"] - last["model_time_s"]) * 1e3:.3f}',
-            n, recorded.get('/voltage', 0), f'{(rss1 - rss0) / 1024:+.1f}']
+            n, recorded.get('/voltage', 0), refused, f'{(rss1 - rss0) / 1024:+.1f}']
 
 
 def joints_table() -> None:
@@ -241,11 +250,13 @@ def main() -> None:
                 'everything recorded',
                 ['stage scheduling', 'fraction of ticks', 'late ticks (caught up)',
                  'clock - model time: before [ms]', 'after [ms]', 'commands sent',
-                 'commands recorded',
+                 'commands recorded', 'publishes refused, then retried',
                  'stage memory growth [MiB]'],
                 [flood(PRIORITY), flood(0)],
                 'Stage, recorder (all topics) and the flooding publisher are three processes on '
                 'this machine. Fraction of ticks: the stage\'s own tick count over clock time. '
+                'The flooding publisher is KEEP_ALL: when a reader stalls for 100 ms, Fast DDS '
+                'refuses a publish; the same command is then sent again after a 1 ms spin. '
                 'Target (issue 6): >= 0.99 of ticks, no loss, flat memory.')
 
 

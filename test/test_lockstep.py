@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 from std_msgs.msg import Float64
 
 
@@ -37,3 +38,21 @@ def test_a_chain_of_hops_completes_within_each_step(sim):
     assert len(moves) >= 19
     # each command answers the sample stamped at its own instant, on the 1 ms grid
     assert np.allclose(moves * 1e3, np.round(moves * 1e3), atol=1e-9)
+
+
+def test_the_waveform_drives_the_stage_exactly_on_the_steps(sim):
+    """sim.waveform at the stage's rate: the stage's recording equals the offline model
+    driven by the waveform's samples, and the model assertion holds it to 1e-9 of range."""
+    from piezo_ros.core import StageParams
+    from piezo_ros.testing import assert_tracks_model
+
+    sim.stage(rate_hz=1000.0, alpha=0.3)
+    sim.waveform(shape='triangle', amplitude=60.0, frequency_hz=5.0, cycles=1, rate_hz=1000.0)
+    states, applied = sim.collect('joint_states'), sim.collect('applied_commands')
+    sim.advance(0.25)
+    s = states.joint_states()
+    assert np.max(s.effort) == pytest.approx(60.0, abs=0.5)
+    worst = assert_tracks_model(states, applied, StageParams(alpha=0.3), 1e-9)
+    assert worst <= 1e-9
+    with pytest.raises(AssertionError, match='leave the offline model by'):
+        assert_tracks_model(states, applied, StageParams(alpha=0.31), 0.1)
