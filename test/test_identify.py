@@ -369,3 +369,23 @@ def test_csv_reader_scales_units(tmp_path):
     r = read_csv(path, units={'time': 'ms', 'voltage': 'mV', 'displacement': 'nm'})
     assert r.excitation.dt_s == pytest.approx(1e-3)
     assert np.allclose(r.voltage, u) and np.allclose(r.displacement, x)
+
+
+@pytest.mark.parametrize('stage', sorted(STAGES))
+def test_fit_of_steps_at_exact_instants(stage):
+    """The identification preset's steps, applied between samples at known instants: the
+    seed must leave out what has not settled (a step's lag once sent it to alpha = 4.7)."""
+    p = STAGES[stage]
+    levels = [0.0, 40.0, 80.0, 20.0, 100.0, 60.0, 90.0, 10.0, 70.0, 30.0, 50.0, 0.0] * 2
+    dt_ns = 1_000_000
+    t_ns = [-dt_ns // 3] + [int(100 * dt_ns * i + 0.37 * dt_ns) for i in range(len(levels))]
+    events = [Applied(t_ns[0], np.array([0.0]), rest=True)] + [
+        Applied(t, np.array([v])) for t, v in zip(t_ns[1:], levels)]
+    samples = np.arange(100 * len(levels) + 200)
+    want = replay([p], events, samples * dt_ns)
+    record = Record('steps', Events(np.array(t_ns) * 1e-9, np.array([0.0] + levels), 0.0,
+                                    1e-3, samples),
+                    want.displacement[:, 0], samples * 1e-3, want.voltage[:, 0])
+    result = fit([record])
+    errors = relative_errors(result, p)
+    assert max(errors.values()) <= 1e-6, errors

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from piezo_ros.core.identify.simulate import Events, Excitation, Sampled, displacement
+from piezo_ros.core.model.hysteresis import BoucWen
 from piezo_ros.core.model.params import ParameterError, StageParams
 
 FITTED = ('b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext')
@@ -154,16 +155,19 @@ def _vector(p: StageParams, names: Sequence[str]) -> np.ndarray:
 
 
 def seed(records: Sequence[Record], mass: float, fixed: dict[str, float]) -> StageParams:
-    """A start for the solver from the data: the linear dynamics of Table 1 scaled to the
-    mass (or as held), and d, alpha, beta, gamma by linear least squares on the sampled
-    Bouc-Wen law with the stage's lag taken out.
+    """A start for the solver from the data, in three moves.
 
-    With y(t) = x(t + b/k) (the displacement without the slow pole's lag), z = d u - y
-    and eq 12 along the path, Delta z = alpha d Delta u - beta |Delta u| z
-    - gamma Delta u |z|, is linear in (alpha d, beta, gamma) for a given d; d is the
-    one-dimensional minimum of that fit's residual.
+    1. The linear dynamics of Table 1 scaled to the mass (or as held); y(t) = x(t + b/k)
+       is then the displacement without the slow pole's lag, and the samples within
+       5 b/k after a voltage jump (where x still settles) or b/k before one are left out.
+    2. A linear least squares of eq 12 along the kept samples: with z = d u - y,
+       Delta z = alpha d Delta u - beta |Delta u| z - gamma Delta u |z| is linear in
+       (alpha d, beta, gamma) for a given d, and d is the one-dimensional minimum.
+    3. From that start and from Table 1's shape, a least squares of the quasi-static map
+       y = d u - z(u) + f_ext / k, z in closed form: the better of the two is the seed.
+       (The increments of step 2 are crude across large steps; the closed form is not.)
     """
-    from scipy.optimize import minimize_scalar
+    from scipy.optimize import least_squares, minimize_scalar
 
     table = StageParams()
     ratio = mass / table.m
@@ -173,19 +177,28 @@ def seed(records: Sequence[Record], mass: float, fixed: dict[str, float]) -> Sta
     elif 'k' in fixed and 'b' not in fixed:
         b = k * table.b / table.k
     lag = b / k
-    rows: list[tuple[np.ndarray, np.ndarray]] = []
+    paths, kept = [], []
     for r in records:
-        t, u, x = r.time_s, r.voltage, r.displacement
-        y = np.interp(t + lag, t, x)
-        stride = max(1, t.size // 4000)  # increments of a few tenths of a volt: noise averages
-        rows.append((u[::stride], y[::stride]))
+        t, u = r.time_s, r.voltage
+        paths.append((u, np.interp(t + lag, t, r.displacement)))
+        steps = np.abs(np.diff(u, prepend=u[0]))
+        jumps = t[steps > max(10.0 * float(np.median(steps)), 0.01 * float(np.ptp(u)))]
+        after = np.searchsorted(jumps, t, 'right')
+        since = t - jumps[np.maximum(after - 1, 0)] if jumps.size else np.full(t.size, np.inf)
+        # y looks lag ahead: no jump may lie between t and t + lag either
+        until = (jumps[np.minimum(after, jumps.size - 1)] - t if jumps.size
+                 else np.full(t.size, np.inf))
+        quiet = (((since >= 5.0 * lag) | (after == 0))
+                 & ((until > lag) | (after == jumps.size)))
+        quiet = quiet if quiet.sum() >= 10 else np.ones(t.size, bool)
+        kept.append(np.flatnonzero(quiet)[::max(1, int(quiet.sum()) // 4000)])
 
-    def solve(ln_d: float) -> tuple[float, np.ndarray]:
+    def increments(ln_d: float) -> tuple[float, np.ndarray]:
         d = math.exp(ln_d)
         a_rows, rhs = [], []
-        for u, y in rows:
-            z = d * u - y
-            du, zm = np.diff(u), 0.5 * (z[1:] + z[:-1])
+        for (u, y), keep in zip(paths, kept):
+            z = d * u[keep] - y[keep]
+            du, zm = np.diff(u[keep]), 0.5 * (z[1:] + z[:-1])
             a_rows.append(np.stack([du, -np.abs(du) * zm, -du * np.abs(zm)], 1))
             rhs.append(np.diff(z))
         a, r = np.concatenate(a_rows), np.concatenate(rhs)
@@ -194,20 +207,58 @@ def seed(records: Sequence[Record], mass: float, fixed: dict[str, float]) -> Sta
 
     slope = max(abs(np.polyfit(r.voltage, r.displacement, 1)[0]) for r in records)
     slope = slope if slope > 0 else table.d
-    best = minimize_scalar(lambda v: solve(v)[0], bounds=(math.log(slope / 3),
-                                                          math.log(slope * 5)),
+    best = minimize_scalar(lambda v: increments(v)[0], bounds=(math.log(slope / 3),
+                                                               math.log(slope * 5)),
                            method='bounded', options={'xatol': 1e-6})
-    d = fixed.get('d', math.exp(best.x))
-    alpha_d, beta, gamma = solve(math.log(d))[1]
-    values = dict(m=mass, b=b, k=k, d=d, alpha=fixed.get('alpha', alpha_d / d),
-                  beta=fixed.get('beta', beta), gamma=fixed.get('gamma', gamma),
-                  f_ext=fixed.get('f_ext', 0.0))
+    alpha_d, beta, gamma = increments(best.x)[1]
+    d = math.exp(best.x)
+    starts = [(d, alpha_d / d, beta, gamma),
+              (slope / (1.0 - 0.5 * table.alpha), table.alpha, table.beta, table.gamma)]
+    names = [n for n in ('d', 'alpha', 'beta', 'gamma') if n not in fixed]
+
+    def quasi_static(theta: np.ndarray) -> np.ndarray:
+        v = dict(zip(names, theta))
+        beta_ = fixed.get('beta', math.exp(v.get('beta', 0.0)))
+        ad = fixed.get('alpha', v.get('alpha')) * fixed.get('d', math.exp(v.get('d', 0.0)))
+        gamma_ = fixed.get('gamma', beta_ * math.tanh(v.get('gamma', 0.0)))
+        model = BoucWen([ad], [beta_], [gamma_])
+        d_ = fixed.get('d', math.exp(v.get('d', 0.0)))
+        out = []
+        for (u, y), keep in zip(paths, kept):
+            z = model.path(u.reshape(-1, 1), 0.0, 0.0)[keep, 0]
+            out.append(d_ * u[keep] - z - y[keep])
+        e = np.concatenate(out) * UM
+        return e - (0.0 if 'f_ext' in fixed else np.mean(e))  # the offset, solved for
+
+    results = []
+    for d0, alpha0, beta0, gamma0 in starts:
+        if not (d0 > 0 and 0.0 < alpha0 < 10.0 and beta0 > abs(gamma0)):
+            continue
+        v0 = {'d': math.log(d0), 'alpha': alpha0, 'beta': math.log(beta0),
+              'gamma': math.atanh(gamma0 / beta0)}
+        with np.errstate(all='ignore'):
+            r = least_squares(quasi_static, [v0[n] for n in names], method='lm')
+        if np.isfinite(r.cost):
+            results.append((r.cost, r.x))
+    values = dict(m=mass, b=b, k=k, d=starts[1][0], alpha=table.alpha, beta=table.beta,
+                  gamma=table.gamma, f_ext=fixed.get('f_ext', 0.0))
+    if results:
+        v = dict(zip(names, min(results, key=lambda c: c[0])[1]))
+        values['beta'] = fixed.get('beta', math.exp(v.get('beta', 0.0)))
+        values.update(d=fixed.get('d', math.exp(v.get('d', 0.0))),
+                      alpha=fixed.get('alpha', v.get('alpha')),
+                      gamma=fixed.get('gamma', values['beta'] * math.tanh(v.get('gamma', 0.0))))
+        if 'f_ext' not in fixed:
+            offset = -np.mean(np.concatenate(
+                [(values['d'] * u[keep] - BoucWen(
+                    [values['alpha'] * values['d']], [values['beta']], [values['gamma']]).path(
+                    u.reshape(-1, 1), 0.0, 0.0)[keep, 0] - y[keep])
+                 for (u, y), keep in zip(paths, kept)]))
+            values['f_ext'] = -k * offset
+    values.update({n: fixed[n] for n in fixed if n in values})
     try:
-        start = StageParams(**values)
-        if not 0.0 < start.alpha < 10.0 or start.beta <= 0.0:
-            raise ParameterError('not physical')
-        return start
-    except ParameterError:  # noise or no excitation of some branch: Table 1's shape
+        return StageParams(**values)
+    except ParameterError:  # a held value that the start cannot meet: Table 1's shape
         values.update({n: fixed.get(n, getattr(table, n)) for n in ('alpha', 'beta', 'gamma')})
         values['beta'] = max(values['beta'], abs(values['gamma']))
         return StageParams(**values)
