@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezo_ros.core.model.discretize import zoh
+from piezo_ros.core.model.discretize import gammas, zoh
 from piezo_ros.core.model.hysteresis import BoucWen
 from piezo_ros.core.model.params import ParameterError, StageParams
 
@@ -76,24 +76,6 @@ class Sampled:
 Excitation = Events | Sampled
 
 
-def _gamma(p: StageParams, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gamma(h) = A^-1 (exp(A h) - I) B for many h, in the closed form of `zoh`."""
-    s = -p.b / (2.0 * p.m)
-    q2 = s * s - p.k / p.m
-    e = np.exp(s * h)
-    if q2 > 0.0:
-        q = np.sqrt(q2)
-        # as differences of the two poles' exponentials: no overflow of cosh, sinh
-        e1, e2 = np.exp((s + q) * h), np.exp((s - q) * h)
-        c, sh = 0.5 * (e1 + e2), 0.5 * (e1 - e2) / q
-    elif q2 < 0.0:
-        w = np.sqrt(-q2)
-        c, sh = e * np.cos(w * h), e * np.sin(w * h) / w
-    else:
-        c, sh = e, e * h
-    return (1.0 - c + s * sh) / p.k, sh / p.m
-
-
 def _polynomial_holds(p: StageParams, dt: float) -> tuple[np.ndarray, ...]:
     """The state's response over dt to a held unit force, to a ramp 0 -> 1 and to a bump
     4 s (1 - s) (s = t / dt), from one matrix exponential of the stage augmented with the
@@ -138,7 +120,7 @@ def _sampled(p: StageParams, e: Sampled) -> np.ndarray:
     force = p.k * (p.d * u - z[:, 0]) + p.f_ext
     g = force - force[0]  # from the equilibrium under the first sample's force
     if e.hold == 'zoh':
-        g0, g1 = _gamma(p, np.array([e.dt_s]))
+        g0, g1 = gammas(p.m, p.b, p.k, np.array([e.dt_s]))
         w0, w1 = g0[0] * g[:-1], g1[0] * g[:-1]
     else:
         held, ramp, bump = _polynomial_holds(p, e.dt_s)
@@ -164,7 +146,7 @@ def _events(p: StageParams, e: Events) -> np.ndarray:
     step = np.floor(position + 1e-9).astype(np.int64)
     keep = step < n - 1
     step, h = step[keep], (step[keep] + 1 - position[keep]) * dt
-    g0, g1 = _gamma(p, np.append(np.clip(h, 0.0, dt), dt))
+    g0, g1 = gammas(p.m, p.b, p.k, np.append(np.clip(h, 0.0, dt), dt))
     # the force held from the steps before, over a whole step, and each jump for its part
     held = np.concatenate([[0.0], np.cumsum(np.bincount(step, jumps[keep], n - 1))[:-1]])
     w0 = g0[-1] * held + np.bincount(step, g0[:-1] * jumps[keep], n - 1)
