@@ -340,7 +340,7 @@ def _raw(bag: Path, topic: str):
 
 @pytest.mark.parametrize('case, reason', [
     ('joint', "no joint 'z'"), ('topic', 'no messages on /joint_states'),
-    ('hold', '--input-hold applies to CSV files')])
+    ('hold', '--input-hold applies to CSV files'), ('file', 'give its bag directory')])
 def test_bad_bag_input_is_refused_with_exit_2(two_joint_bag, tmp_path, case, reason):
     _root, bag = two_joint_bag
     args = [str(bag), '--out', str(tmp_path / 'p.yaml')]
@@ -352,6 +352,8 @@ def test_bad_bag_input_is_refused_with_exit_2(two_joint_bag, tmp_path, case, rea
             writer.add_topic('/voltage', 'std_msgs/msg/Float64', 'float64 data\n')
             writer.write('/voltage', b'\x00\x01\x00\x00' + bytes(8), 1)
         args[0] = str(empty)
+    elif case == 'file':
+        args[0] = str(next(bag.glob('*.mcap')))
     else:
         args += ['--input-hold', 'linear']
     proc = identify(*args)

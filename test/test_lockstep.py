@@ -56,3 +56,14 @@ def test_the_waveform_drives_the_stage_exactly_on_the_steps(sim):
     assert worst <= 1e-9
     with pytest.raises(AssertionError, match='leave the offline model by'):
         assert_tracks_model(states, applied, StageParams(alpha=0.31), 0.1)
+
+
+def test_a_second_sim_while_one_runs_is_refused_and_leaves_the_first_alone(sim, tmp_path):
+    from piezo_ros.testing.sim import LockstepError, Sim
+
+    with pytest.raises(LockstepError, match='initialised already'):
+        Sim(tmp_path)
+    stage = sim.stage()
+    states = sim.collect('joint_states')
+    sim.advance(0.003)  # the first one still runs
+    assert len(states) == 2 and stage.context.ok()

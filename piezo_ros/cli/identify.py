@@ -48,6 +48,8 @@ def _read(path: Path, args: argparse.Namespace) -> list[tuple[str, Record]]:
         return list(zip(names_, records))
     if not path.exists():
         raise InputError(f'{path}: no such file or bag directory')
+    if path.suffix == '.mcap':
+        raise InputError(f'{path}: an MCAP file; give its bag directory (with metadata.yaml)')
     units = {'time': args.time_unit, 'voltage': args.voltage_unit,
              'displacement': args.displacement_unit}
     columns = [c.strip() for c in args.columns.split(',')]

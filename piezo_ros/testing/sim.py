@@ -59,10 +59,11 @@ class Sim:
         self.domain_id = self._lease.domain_id
         self._env = {k: os.environ.get(k) for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE',)}
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        if rclpy.ok():
+            self._release()
+            raise LockstepError('rclpy is initialised already: the sim fixture owns the '
+                                'default context of its test; do not call rclpy.init()')
         try:
-            if rclpy.ok():
-                raise LockstepError('rclpy is initialised already: the sim fixture owns the '
-                                    'default context of its test; do not call rclpy.init()')
             rclpy.init(domain_id=self.domain_id)
             self.executor = EventsExecutor()
             self._nodes: list[Node] = []
@@ -73,6 +74,7 @@ class Sim:
             self._marked = False
             self.executor.add_node(self._own)
         except BaseException:
+            rclpy.try_shutdown()
             self._release()
             raise
         self._ns = 0
