@@ -18,8 +18,8 @@ def test_the_lockstep_holds_whatever_the_wall_clock(sim):
     sim.advance(0.005)
     t = states.joint_states().t
     assert sim.period_s == 0.0005
-    # the stage starts at its first tick (0.5 ms) and samples from the next one on
-    assert len(t) == 19 and abs(t[0] - 0.001) < 1e-12 and abs(t[-1] - 0.01) < 1e-12
+    # the stage starts at its first tick, the first step (0.5 ms), and samples each step
+    assert len(t) == 20 and abs(t[0] - 0.0005) < 1e-12 and abs(t[-1] - 0.01) < 1e-12
     assert max(abs(t[1:] - t[:-1] - 0.0005)) < 1e-12
 
 
@@ -66,4 +66,4 @@ def test_a_second_sim_while_one_runs_is_refused_and_leaves_the_first_alone(sim, 
     stage = sim.stage()
     states = sim.collect('joint_states')
     sim.advance(0.003)  # the first one still runs
-    assert len(states) == 2 and stage.context.ok()
+    assert len(states) == 3 and stage.context.ok(), states.joint_states().t

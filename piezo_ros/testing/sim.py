@@ -8,11 +8,12 @@ message published in response, hop after hop) until none is left. Only then does
 next step begin, so a run depends on simulated time alone: the same test gives the same
 messages on any machine load.
 
-Messages cross DDS: in one process Fast DDS hands a message to each reader's history as
-it is published, and the reader's event joins the executor's queue then. The executor is
-rclpy's EventsExecutor (its queue is in order, and it runs about twice as fast as the
-SingleThreadedExecutor); "nothing left" is a marker message the sim sends itself coming
-out of the queue first, with no timer of any node due.
+Messages cross DDS: in one process Fast DDS hands a message to each reliable reader's
+history as it is published, and the reader's event joins the executor's queue then. The
+executor is rclpy's EventsExecutor (its queue is in order, and it runs about twice as fast
+as the SingleThreadedExecutor). A step is over when every node's clock shows it (the time
+sources listen to /clock best effort, which arrives a little later) and then a marker
+message the sim sends itself comes out of the queue first, with no timer of any node due.
 """
 from __future__ import annotations
 
@@ -251,6 +252,12 @@ class Sim:
         timers = [t for n in self._nodes for t in n.timers]
         spin = self.executor.spin_once
         deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        # /clock reaches the nodes' time sources best effort, which is not handed over as it
+        # is published: wait until every node's clock shows the step
+        clocks = [n.get_clock() for n in self._nodes]
+        while any(c.now().nanoseconds < self._ns for c in clocks):
+            spin(timeout_sec=0.0)
+            self._check(deadline)
         while True:
             # a due timer's event comes from the executor's timer thread: wait for it
             while any(t.is_ready() for t in timers):
