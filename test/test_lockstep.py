@@ -67,3 +67,18 @@ def test_a_second_sim_while_one_runs_is_refused_and_leaves_the_first_alone(sim, 
     states = sim.collect('joint_states')
     sim.advance(0.003)  # the first one still runs
     assert len(states) == 3 and stage.context.ok(), states.joint_states().t
+
+
+def test_wait_for_match_both_ways_and_its_timeout(sim):
+    from rclpy.node import Node
+    from piezo_ros.testing.sim import LockstepError
+
+    listener = sim.add(Node('listener'))
+    sub = listener.create_subscription(Float64, 'level', lambda _m: None, 10)
+    pub = sim.node.create_publisher(Float64, 'level', 10)
+    sim.wait_for_match(pub, 1)
+    sim.wait_for_match(sub, 1)
+    assert pub.get_subscription_count() == 1 and sub.get_publisher_count() == 1
+    lonely = sim.node.create_publisher(Float64, 'nobody_listens', 10)
+    with pytest.raises(LockstepError, match='nobody_listens to match 1 endpoint'):
+        sim.wait_for_match(lonely, 1, timeout_s=0.2)
