@@ -324,9 +324,11 @@ def test_a_bag_without_applied_commands_is_fitted_from_effort_with_a_warning(rou
     records = read_bag(stripped, 'y', warn=warnings.append)
     assert len(records) == 1 and 'joint_states effort' in warnings[0]
     result = fit(records)
-    # commands up to half a sample off: slow triangles still give the hysteresis
-    for n in ('d', 'alpha', 'beta', 'b/k'):
+    # commands up to half a sample off: slow triangles still give the hysteresis, and the
+    # lag b/k is off by at most the timing error (the commands' arrival phase varies by run)
+    for n in ('d', 'alpha', 'beta'):
         assert result.value(n) == pytest.approx(true_value(stage_params(1), n), rel=0.02), n
+    assert abs(result.value('b/k') - true_value(stage_params(1), 'b/k')) <= 0.5e-3
 
 
 def _raw(bag: Path, topic: str):
