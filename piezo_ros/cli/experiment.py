@@ -7,7 +7,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import fields
 from pathlib import Path
 
 import rclpy
@@ -202,9 +201,7 @@ def _waveform_file(path: Path) -> Waveform:
     except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
         raise ParameterError(f'--waveform-params {path}: not a piezo_waveform parameter '
                              f'file ({type(exc).__name__}: {exc})') from None
-    known = {f.name for f in fields(Waveform)}
-    return Waveform(**{k: (tuple(v) if k == 'levels' else v) for k, v in values.items()
-                       if k in known})
+    return Waveform.from_parameters(values)
 
 
 if __name__ == '__main__':

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -84,9 +84,7 @@ def load_experiments(bag: str | Path) -> list[Experiment]:
     missing = {names.STAGE_NODE, names.WAVEFORM_NODE} - set(nodes)
     if missing:
         raise BagError(f'{bag} has no parameters of {", ".join(sorted(missing))}')
-    wave_fields = {f.name for f in fields(Waveform)}
-    waveform = Waveform(**{k: (tuple(v) if k == 'levels' else v)
-                           for k, v in nodes[names.WAVEFORM_NODE].items() if k in wave_fields})
+    waveform = Waveform.from_parameters(nodes[names.WAVEFORM_NODE])
     stage = nodes[names.STAGE_NODE]
     states = read_joint_states(bag, names.JOINT_STATES)
     events = timeline(read_joint_states(bag, names.APPLIED_COMMANDS))

@@ -91,6 +91,18 @@ class Waveform:
         if self.shape == 'steps' and not self.levels:
             raise ParameterError('levels must not be empty for shape steps')
 
+    @classmethod
+    def from_parameters(cls, values: dict[str, Any]) -> Waveform:
+        """The waveform of a piezo_waveform parameter set (a params file, a bag's
+        provenance): other parameters, such as rate_hz, are left out.
+
+        Raises:
+            ParameterError: If a value is invalid.
+        """
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: (tuple(v) if k == 'levels' else v) for k, v in values.items()
+                      if k in known})
+
     def with_values(self, **values: Any) -> Waveform:
         """Return a copy with some values replaced (validated as a whole).
 
