@@ -43,9 +43,8 @@ def _read(path: Path, args: argparse.Namespace) -> list[tuple[str, Record]]:
                              '--input-hold applies to CSV files')
         records = read_bag(path, args.joint, warn=lambda text: print(
             f'piezo_identify: warning: {text}', file=sys.stderr))
-        names_ = [r.name.split(':', 1)[1] if ':' in r.name else (args.joint or SINGLE)
-                  for r in records]
-        return list(zip(names_, records))
+        # a one-joint bag stands for the stage as a CSV does: fitted together with them
+        return [(r.joint if len(records) > 1 else args.joint or SINGLE, r) for r in records]
     if not path.exists():
         raise InputError(f'{path}: no such file or bag directory')
     if path.suffix == '.mcap':

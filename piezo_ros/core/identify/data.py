@@ -148,7 +148,7 @@ def read_bag(path: str | Path, joint: str | None = None,
         else:
             t_events, volts = events
             excitation = Events((t_events - t_ns[0]) * 1e-9, volts[:, j], 0.0, dt, index)
-        out.append(Record(label, excitation, x, (t_ns - t_ns[0]) * 1e-9, u))
+        out.append(Record(label, excitation, x, (t_ns - t_ns[0]) * 1e-9, u, name))
     return out
 
 

@@ -42,6 +42,7 @@ class Record:
         displacement: Measured x at each sample [m].
         time_s: Time of each sample from the record's first [s] (for figures).
         voltage: The voltage at each sample [V] (for figures).
+        joint: The joint it belongs to (records of one joint are fitted together).
     """
 
     name: str
@@ -49,6 +50,7 @@ class Record:
     displacement: np.ndarray
     time_s: np.ndarray
     voltage: np.ndarray
+    joint: str = 'piezo'
 
     @property
     def range_m(self) -> float:
