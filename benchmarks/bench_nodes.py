@@ -52,11 +52,9 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
     proc = start('piezo_ros.nodes.stage', '-p', f'rate_hz:={rate_hz}', '-p',
                  f'executor:={executor}', '-p', f'realtime_priority:={priority}', *extra)
     probe = Probe('timing_probe', message_info=True)
-    received: list[tuple[int, int, int]] = []  # arrival, publisher stamp, sequence number
+    received: list[tuple[int, int, int, int]] = []  # see Probe.count_arrivals
     try:
-        probe.node.create_subscription(msg_type, topic, lambda _m, info: received.append(
-            (time.monotonic_ns(), info['source_timestamp'], info['publication_sequence_number'])),
-            qos)
+        probe.count_arrivals(msg_type, topic, qos, received)
         diag = _diagnostics(probe)
         probe.spin_until(lambda: len(received) > 10 and len(diag) > 1, 30.0, 'the stage')
         first = len(diag)
@@ -72,7 +70,7 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
         probe.close()
         stop(proc)
     inside = np.asarray([r for r in received if t_start <= r[0] < t_end])
-    arrived, stamps, seq = inside[:, 0], inside[:, 1], inside[:, 2]
+    stamps, seq, arrived = inside[:, 1], inside[:, 2], inside[:, 3]
     consecutive = np.diff(seq) == 1  # periods between messages the probe got both of
     periods = np.diff(stamps)[consecutive] * 1e-6
     # clock minus model time when each diagnostics message went out: one period plus the
@@ -114,9 +112,11 @@ def timing_table() -> None:
                 'Published: the span of DDS publication sequence numbers of `displacement` '
                 'seen by a probe in another process within the window; periods: the '
                 'publisher\'s DDS source timestamps of consecutive messages; arrival p99: '
-                'the same periods as seen by the probe\'s callbacks (adds the probe\'s own '
-                'jitter). Floor: a bare Python loop sleeping to each deadline at the same rate '
-                'and scheduling, in a process of its own, during the same window: what this '
+                'the same periods as received by the probe\'s DDS reader (rmw received '
+                'timestamps: adds transport jitter). The probe takes serialized messages, all '
+                'that are queued at each wake-up. Floor: a bare Python loop sleeping to each '
+                'deadline at the same rate and scheduling, in a process of its own, during the '
+                'same window: what this '
                 'machine allowed a periodic Python task meanwhile. Clock - model time: at each '
                 'diagnostics message (1 Hz) over the clock span, the clock minus the model time '
                 'it reports; at most one period plus the lateness of the tick due then when '

@@ -11,6 +11,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from piezo_ros.cli.processes import cpu_seconds, start, stop  # noqa: F401 (re-exported)
+from piezo_ros.nodes.intake import queued_info
 from piezo_ros.nodes.services import call_again_until
 
 
@@ -34,6 +35,18 @@ class Probe:
         self.executor = (SingleThreadedExecutor if message_info else EventsExecutor)(
             context=self.context)
         self.executor.add_node(self.node)
+
+    def count_arrivals(self, msg_type, topic: str, qos, arrivals: list) -> None:
+        """Append (taken [monotonic ns], source timestamp, publication sequence number,
+        received timestamp) of each message on topic: taken serialized (nothing decoded) and
+        every queued one per wake-up, a client that keeps up at 5 kHz where a callback per
+        decoded message does not. The timestamps are the rmw's (system clock)."""
+        def on_message(_raw: bytes, first: dict) -> None:
+            now = time.monotonic_ns()
+            for info in (first, *queued_info(sub)):
+                arrivals.append((now, info['source_timestamp'],
+                                 info['publication_sequence_number'], info['received_timestamp']))
+        sub = self.node.create_subscription(msg_type, topic, on_message, qos, raw=True)
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s

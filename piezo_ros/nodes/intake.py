@@ -14,12 +14,21 @@ def queued(sub: Subscription) -> Iterator:
     One executor wake-up then serves a burst: at 10 kHz the executor's per-callback
     cost, not the work, is what falls behind. Ends quietly if the subscription is gone.
     """
+    return (msg for msg, _ in _taken(sub))
+
+
+def queued_info(sub: Subscription) -> Iterator[dict]:
+    """As `queued`, the message info (DDS timestamps and sequence numbers) of each."""
+    return (info for _, info in _taken(sub))
+
+
+def _taken(sub: Subscription) -> Iterator[tuple]:
     try:
         while True:
             with sub.handle:
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 return
-            yield taken[0]
+            yield taken
     except (InvalidHandle, _rclpy.RCLError):
         return

@@ -1,7 +1,6 @@
 """The stage node: voltages in, one stamped joint_states message out per tick."""
 from __future__ import annotations
 
-from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +15,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
+from piezo_ros.core.cdr import JointStateEncoder
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import (SLEW_NONE_V_PER_S, SensorModel, Servo,
                                           servo_settings)
@@ -120,15 +120,6 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
                   gains, sensor, compensator)
 
 
-def _doubles(values: np.ndarray) -> array:
-    """The fast path of rclpy's sequence<double> fields: an array('d'), no per-element check."""
-    return array('d', values.tobytes())
-
-
-def _stamp(msg, t_ns: int) -> None:
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
-
-
 class PiezoStageNode(Node):
     """The simulated stage: one stamped joint_states message per tick for all joints."""
 
@@ -155,10 +146,9 @@ class PiezoStageNode(Node):
             (self._publisher(out, Float64, names.DISPLACEMENT, 10), 'x'),
             (self._publisher(out, Float64, names.HYSTERESIS, 10), 'z'),
             (self._publisher(out, Float64, names.APPLIED_VOLTAGE, 10), 'u')) if p is not None]
-        # built once: assigning the names checks each string, so only stamps and arrays change
-        self._state_msg = JointState(name=self._joints)
-        self._applied_msg = JointState(name=self._joints)
-        self._no_values, self._zeros = array('d'), _doubles(np.zeros(len(self._joints)))
+        # serialized here: rclpy's conversion of a JointState costs more than the tick
+        self._encoder = JointStateEncoder(self._joints)
+        self._no_values, self._zeros = np.empty(0), np.zeros(len(self._joints))
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self._subs = [
             self.create_subscription(Float64, names.VOLTAGE, self._on_voltage, COMMAND_DEPTH),
@@ -213,11 +203,8 @@ class PiezoStageNode(Node):
         self._samples += 1
         stage = self._runner.stage
         if self._pub_states is not None:
-            msg = self._state_msg
-            _stamp(msg, self._runner.t_ns)
-            msg.position, msg.velocity, msg.effort = (_doubles(a) for a in (
-                stage.x, stage.v, stage.u))
-            self._pub_states.publish(msg)
+            self._pub_states.publish(self._encoder.encode(self._runner.t_ns, stage.x, stage.v,
+                                                          stage.u))
         for pub, field in self._scalar_pubs:
             pub.publish(Float64(data=float(getattr(stage, field)[0])))
 
@@ -225,14 +212,12 @@ class PiezoStageNode(Node):
         applied = self._runner.take_applied()
         if self._pub_applied is None:
             return
-        msg = self._applied_msg
         for event in applied:
             # effort: the voltages from the stamp on; a return to rest also carries the state
             # set then (zero), which marks it on the timeline
-            _stamp(msg, event.t_ns)
-            msg.effort = _doubles(event.voltage)
-            msg.position = msg.velocity = self._zeros if event.rest else self._no_values
-            self._pub_applied.publish(msg)
+            still = self._zeros if event.rest else self._no_values
+            self._pub_applied.publish(self._encoder.encode(event.t_ns, still, still,
+                                                           event.voltage))
 
     def _on_voltage(self, msg: Float64) -> None:
         now = self.get_clock().now().nanoseconds

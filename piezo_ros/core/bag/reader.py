@@ -13,6 +13,7 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from piezo_ros.core.bag.errors import BagError
+from piezo_ros.core.cdr import decode_joint_state
 
 # single-number std_msgs types: struct format of the value after the 4-byte CDR header
 _NUMERIC = {'std_msgs/msg/Float64': 'd', 'std_msgs/msg/Float32': 'f', 'std_msgs/msg/Int64': 'q',
@@ -132,44 +133,6 @@ class JointStates:
     effort: np.ndarray
 
 
-def _cdr_joint_state(data: bytes) -> tuple[int, list[str], list[np.ndarray]]:
-    """Decode a CDR sensor_msgs/JointState (alignment counted after the 4-byte header)."""
-    endian = '<' if data[1] == 1 else '>'
-    pos = 4
-
-    def align(n: int) -> None:
-        nonlocal pos
-        pos += (-(pos - 4)) % n
-
-    def uint32() -> int:
-        nonlocal pos
-        align(4)
-        (value,) = struct.unpack_from(endian + 'I', data, pos)
-        pos += 4
-        return value
-
-    def string() -> str:
-        nonlocal pos
-        size = uint32()
-        text = data[pos:pos + size - 1].decode()
-        pos += size
-        return text
-
-    sec = struct.unpack_from(endian + 'i', data, 4)[0]
-    pos = 8
-    stamp = sec * 1_000_000_000 + uint32()
-    string()  # frame_id
-    names = [string() for _ in range(uint32())]
-    arrays = []
-    for _ in range(3):
-        n = uint32()
-        if n:
-            align(8)
-        arrays.append(np.frombuffer(data, np.dtype(endian + 'f8'), n, pos).astype(float))
-        pos += 8 * n
-    return stamp, names, arrays
-
-
 def read_joint_states(bag: str | Path, topic: str = 'joint_states') -> JointStates:
     """Stamps and arrays of a sensor_msgs/JointState topic.
 
@@ -182,7 +145,7 @@ def read_joint_states(bag: str | Path, topic: str = 'joint_states') -> JointStat
     for schema, message in _messages(bag, name):
         if schema.name != 'sensor_msgs/msg/JointState':
             raise BagError(f'{name} in {bag} is {schema.name}, not sensor_msgs/msg/JointState')
-        stamp, names, arrays = _cdr_joint_state(message.data)
+        stamp, names, arrays = decode_joint_state(message.data)
         if joints is None:
             joints = names
         elif names != joints:

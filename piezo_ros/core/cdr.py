@@ -1,0 +1,117 @@
+"""sensor_msgs/JointState in CDR (XCDR1, little-endian), both ways.
+
+The stage publishes these bytes (rclpy's `publish` takes serialized bytes) instead of a
+message object: rclpy converts a JointState field by field on every publish, about 7 us
+for one joint and 90 us for 1000 here, where filling a fixed layout costs about 1 us.
+The bag reader decodes recordings with the same layout rules.
+
+Layout: a 4-byte encapsulation header, then the fields with each primitive aligned to
+its size counted from the end of that header; a sequence is a uint32 count followed by
+its elements, and a string a uint32 length that includes the terminating NUL.
+"""
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+
+import numpy as np
+
+ENCAPSULATION_LE = b'\x00\x01\x00\x00'  # CDR, little-endian, no options
+_HEADER = len(ENCAPSULATION_LE)
+
+
+def _pad(size: int, alignment: int) -> int:
+    """Bytes to add after `size` payload bytes (after the encapsulation) to align."""
+    return -size % alignment
+
+
+def _string(text: str, size: int) -> bytes:
+    """A CDR string at payload offset `size`, with the padding that aligns its length."""
+    data = text.encode() + b'\x00'
+    return b'\x00' * _pad(size, 4) + struct.pack('<I', len(data)) + data
+
+
+class JointStateEncoder:
+    """Serializes JointState messages of fixed names and frame: the stamp and the three
+    arrays change, so the bytes before and around them are laid out once per shape.
+
+    Args:
+        names: The joint names, in message order.
+        frame_id: header.frame_id.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = '') -> None:
+        prefix = _string(frame_id, 8)  # after stamp.sec and stamp.nanosec
+        prefix += b'\x00' * _pad(8 + len(prefix), 4) + struct.pack('<I', len(names))
+        for name in names:
+            prefix += _string(name, 8 + len(prefix))
+        self._names_end = 8 + len(prefix)  # payload offset after the names
+        self._prefix = prefix
+        self._layouts: dict[tuple[int, int, int], tuple[bytearray, tuple[int, int, int]]] = {}
+
+    def _layout(self, sizes: tuple[int, int, int]) -> tuple[bytearray, tuple[int, int, int]]:
+        body, offsets = bytearray(), []
+        size = self._names_end
+        for n in sizes:
+            body += b'\x00' * _pad(size + len(body), 4) + struct.pack('<I', n)
+            if n:
+                body += b'\x00' * _pad(size + len(body), 8)
+            offsets.append(_HEADER + size + len(body))
+            body += bytes(8 * n)
+        template = bytearray(ENCAPSULATION_LE + bytes(8) + self._prefix + body)
+        return template, tuple(offsets)
+
+    def encode(self, t_ns: int, position: np.ndarray, velocity: np.ndarray,
+               effort: np.ndarray) -> bytes:
+        """The serialized message stamped t_ns [ns] (header.stamp) with these float64
+        arrays (any lengths, an empty array for an absent field)."""
+        arrays = (position, velocity, effort)
+        sizes = (len(position), len(velocity), len(effort))
+        layout = self._layouts.get(sizes)
+        if layout is None:
+            layout = self._layouts[sizes] = self._layout(sizes)
+        template, offsets = layout
+        struct.pack_into('<iI', template, _HEADER, *divmod(int(t_ns), 1_000_000_000))
+        for offset, n, values in zip(offsets, sizes, arrays):
+            if n:
+                template[offset:offset + 8 * n] = np.asarray(values, '<f8').tobytes()
+        return bytes(template)
+
+
+def decode_joint_state(data: bytes) -> tuple[int, list[str], list[np.ndarray]]:
+    """The stamp [ns], names and (position, velocity, effort) of a serialized JointState,
+    of either byte order."""
+    endian = '<' if data[1] == 1 else '>'
+    pos = _HEADER
+
+    def align(n: int) -> None:
+        nonlocal pos
+        pos += _pad(pos - _HEADER, n)
+
+    def uint32() -> int:
+        nonlocal pos
+        align(4)
+        (value,) = struct.unpack_from(endian + 'I', data, pos)
+        pos += 4
+        return value
+
+    def string() -> str:
+        nonlocal pos
+        size = uint32()
+        text = data[pos:pos + size - 1].decode()
+        pos += size
+        return text
+
+    sec = struct.unpack_from(endian + 'i', data, pos)[0]
+    pos += 4
+    stamp = sec * 1_000_000_000 + uint32()
+    string()  # frame_id
+    names = [string() for _ in range(uint32())]
+    arrays = []
+    for _ in range(3):
+        n = uint32()
+        if n:
+            align(8)
+        arrays.append(np.frombuffer(data, np.dtype(endian + 'f8'), n, pos).astype(float))
+        pos += 8 * n
+    return stamp, names, arrays

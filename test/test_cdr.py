@@ -1,0 +1,60 @@
+"""The JointState bytes the stage publishes, read back by rclpy's own deserializer (the
+rmw's) and by an independent one (rosbags).
+
+They are not compared with rclpy's serialize_message byte for byte: that leaves the padding
+uninitialised and sizes the buffer by an estimate, so its tail holds a few stray bytes.
+"""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+
+from piezo_ros.core.cdr import JointStateEncoder, decode_joint_state
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+NAMES = st.lists(st.text(st.characters(codec='utf-8', exclude_characters='\x00'), max_size=9),
+                 max_size=5)
+FLOATS = st.floats(allow_nan=False, width=64)
+
+
+def message(names, frame_id, t_ns, arrays) -> JointState:
+    msg = JointState(name=list(names))
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    msg.position, msg.velocity, msg.effort = (a.tolist() for a in arrays)
+    return msg
+
+
+@settings(max_examples=300, deadline=None)
+@given(names=NAMES, frame_id=st.text(st.characters(codec='utf-8', exclude_characters='\x00'),
+                                     max_size=7),
+       t_ns=st.integers(0, 2**31 * 1_000_000_000 - 1), data=st.data())
+def test_encoder_reads_back_through_the_rmw(names, frame_id, t_ns, data):
+    # each field empty or one value per joint, as the stage fills them; every alignment case
+    arrays = [np.array(data.draw(st.sampled_from([[], data.draw(
+        st.lists(FLOATS, min_size=len(names), max_size=len(names)))]))) for _ in range(3)]
+    encoder = JointStateEncoder(names, frame_id)
+    encoder.encode(12345, *(np.full(len(a), 7.0) for a in arrays))  # the layout, reused
+    raw = encoder.encode(t_ns, *arrays)
+    expected = message(names, frame_id, t_ns, arrays)
+    assert deserialize_message(raw, JointState) == expected
+    stamp, decoded_names, decoded = decode_joint_state(raw)
+    assert stamp == t_ns and decoded_names == list(names)
+    for a, b in zip(arrays, decoded):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_another_library_reads_the_bytes():
+    """rosbags decodes the stage's bytes, and checks that no more than padding is left."""
+    names = ['x', 'y', 'theta_z']
+    arrays = [np.array([1e-6, -2.5e-6, 3.0]), np.array([0.1, 0.2, 0.3]), np.array([80.0, 0, 1])]
+    raw = JointStateEncoder(names).encode(1_700_000_000_123_456_789, *arrays)
+    msg = TYPESTORE.deserialize_cdr(raw, 'sensor_msgs/msg/JointState')
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1_700_000_000, 123_456_789)
+    assert msg.name == names
+    for a, b in zip(arrays, (msg.position, msg.velocity, msg.effort)):
+        np.testing.assert_array_equal(a, b)
