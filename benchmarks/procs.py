@@ -11,7 +11,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from piezo_ros.cli.processes import cpu_seconds, start, stop  # noqa: F401 (re-exported)
-from piezo_ros.nodes.intake import queued_info
+from piezo_ros.nodes.intake import queued_with_info
 from piezo_ros.nodes.services import call_again_until
 
 
@@ -43,7 +43,7 @@ class Probe:
         decoded message does not. The timestamps are the rmw's (system clock)."""
         def on_message(_raw: bytes, first: dict) -> None:
             now = time.monotonic_ns()
-            for info in (first, *queued_info(sub)):
+            for info in (first, *(i for _, i in queued_with_info(sub))):
                 arrivals.append((now, info['source_timestamp'],
                                  info['publication_sequence_number'], info['received_timestamp']))
         sub = self.node.create_subscription(msg_type, topic, on_message, qos, raw=True)

@@ -296,3 +296,15 @@ def test_damaged_metadata_does_not_block_recovery(tmp_path, damage):
         with pytest.raises(BagError, match='outside'):
             bag_files(bag)
     assert recover_bag(bag, tmp_path / 'recovered').counts == {'/voltage': 400}
+
+
+def test_copy_filter_admits_the_first_copy_from_either_reader_and_forgets_old_keys():
+    from piezo_ros.core.bag.copies import CopyFilter
+    f = CopyFilter(window=3)
+    assert f.admit('reliable', 1) and not f.admit('best effort', 1)  # reliable first
+    assert f.admit('best effort', 2) and not f.admit('reliable', 2)  # or the other way
+    assert f.admit('reliable', 3) and f.admit('reliable', 3)  # one reader's: two messages
+    for key in (4, 5, 6, 7):  # a best-effort publisher's only copies
+        assert f.admit('best effort', key)
+    assert f.admit('reliable', 4)  # left the window: taken as new, memory stays bounded
+    assert f.refused == 2

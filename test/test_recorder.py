@@ -419,16 +419,38 @@ def test_a_best_effort_publisher_is_recorded(tmp_path):
         'offered_qos_profiles']  # offered best effort, as recorded
 
 
-def test_a_best_effort_publisher_joining_a_reliable_recording_is_not_silent(tmp_path):
-    """Known gap (see the README): its messages are not recorded, so the recorder says so and
-    exits 1, instead of a bag that looks complete."""
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_a_best_effort_publisher_joining_a_reliable_recording_is_recorded(tmp_path, executor):
+    """Both publishers' messages, each once (rosbag2 #830 / #802 record only the first's):
+    the reliable one's are heard by both readers from the second's arrival on. Repeated
+    payloads, and the same payload from both at once, are distinct messages and stay."""
     from rclpy.qos import qos_profile_sensor_data
-    with graph() as g:
-        rec = recorder(g, tmp_path / 'mixed', topics=['mixed'])
+    bag = tmp_path / 'mixed'
+    with graph(executor=executor) as g:
+        rec = recorder(g, bag, topics=['mixed'])
         node = g.add(Node('mixed', context=g.context))
-        node.create_publisher(Float64, 'mixed', KEEP_ALL)
-        g.wait_for(lambda: '/mixed' in rec.recording, what='a reliable recording')
-        node.create_publisher(Float64, 'mixed', qos_profile_sensor_data)
-        g.wait_for(lambda: '/mixed' in rec.unmatched, what='the best-effort publisher noticed')
+        reliable = node.create_publisher(Float64, 'mixed', KEEP_ALL)
+        g.wait_for(lambda: '/mixed' in rec.recording and reliable.get_subscription_count(),
+                   what='a reliable recording')
+        sent = {'reliable': [float(i) for i in range(20)], 'best effort': []}
+        for value in sent['reliable']:
+            reliable.publish(Float64(data=value))
+        sensor = node.create_publisher(Float64, 'mixed', qos_profile_sensor_data)
+        g.wait_for(lambda: '/mixed' in rec.mixed and sensor.get_subscription_count() == 1
+                   and reliable.get_subscription_count() == 2,
+                   what='the best-effort publisher matched by a second reader')
+        for i in range(300):
+            for pub, who, value in ((reliable, 'reliable', 1000.0 + i % 7),
+                                    (sensor, 'best effort', 1000.0 + i % 5)):
+                pub.publish(Float64(data=value))
+                sent[who].append(value)
+            g.executor.spin_once(timeout_sec=0.0)
+        total = sum(len(v) for v in sent.values())
+        g.wait_for(lambda: rec.received.get('/mixed', 0) >= total
+                   and rec.mixed['/mixed'] >= 300, what=f'{total} messages')
         rec.close()
-    assert rec.exit_status == 1
+    assert rec.exit_status == 0 and rec.received['/mixed'] == total
+    assert rec.mixed['/mixed'] == 300  # the reliable publisher's, each heard twice
+    recorded = [m.data for _, m in rosbags_messages(bag)['/mixed']]
+    assert sorted(recorded) == sorted(sent['reliable'] + sent['best effort'])
+    assert recorded[:20] == sent['reliable'][:20]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib
+import itertools
 import json
 import socket
 import sys
@@ -23,7 +24,8 @@ from piezo_ros.core import names
 from piezo_ros.core.bag import BackgroundWriter, BagError, BagWriter, message_definition
 from piezo_ros.core.bag.metadata import qos_yaml
 from piezo_ros.core.model.params import ParameterError
-from piezo_ros.nodes.intake import queued
+from piezo_ros.core.bag.copies import CopyFilter, sample_key
+from piezo_ros.nodes.intake import queued_with_info, wants_info, with_info
 from piezo_ros.nodes.params import declare
 from piezo_ros.nodes.spin import run
 
@@ -104,7 +106,9 @@ class RecorderNode(Node):
         self._writer = BackgroundWriter(writer, self._p['flush_interval_s'])
         self._subs: dict[str, Any] = {}
         self._reliable: set[str] = set()  # topics subscribed reliably
-        self._unmatched: set[str] = set()  # ... that a best-effort publisher joined later
+        # ... that a best-effort publisher joined later: a second, best-effort reader each
+        self._second: dict[str, Any] = {}
+        self._copies: dict[str, CopyFilter] = {}
         self._skipped: set[str] = set()
         self._received: dict[str, int] = {}
         self._param_clients = {name: AsyncParameterClient(self, name)
@@ -138,9 +142,10 @@ class RecorderNode(Node):
         return set(self._provenance_stored)
 
     @property
-    def unmatched(self) -> set[str]:
-        """Topics with a publisher the recorder cannot hear (best effort joining reliable)."""
-        return set(self._unmatched)
+    def mixed(self) -> dict[str, int]:
+        """Topics read by a reliable and a best-effort reader (a best-effort publisher
+        joined a reliable recording), with the copies heard twice and recorded once."""
+        return {t: f.refused for t, f in self._copies.items()}
 
     @property
     def recording(self) -> set[str]:
@@ -153,7 +158,7 @@ class RecorderNode(Node):
         recording that lost anything sets exit_status 1."""
         if self.finished.done():
             return
-        for topic, sub in self._subs.items():
+        for topic, sub in (*self._subs.items(), *self._second.items()):
             self._write_queued(topic, sub, None)
         closed = False
         deadline = time.monotonic() + self._p['close_timeout_s']
@@ -172,6 +177,9 @@ class RecorderNode(Node):
         written = self._writer.written
         counts = ', '.join(f'{t}: {written.get(t, 0)}' for t in sorted(self._received)) or 'none'
         self.get_logger().info(f'closed {self._writer.path}; messages per topic: {counts}')
+        if self._copies:
+            self.get_logger().info(f'read by two readers, heard twice and recorded once: '
+                                   f'{self.mixed}')
         lost = {t: n - written.get(t, 0) for t, n in self._received.items()
                 if n != written.get(t, 0)}
         if lost:
@@ -199,17 +207,10 @@ class RecorderNode(Node):
             wanted = topic in self._wanted or (self._p['all_topics'] and '/_' not in topic)
             if wanted and topic not in self._subs and topic not in self._skipped:
                 self._subscribe(topic, types[0])
-            elif topic in self._reliable and topic not in self._unmatched and any(
+            elif topic in self._reliable and topic not in self._second and any(
                     p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
                     for p in self.get_publishers_info_by_topic(topic)):
-                # a reliable reader cannot match it; switching readers would lose or double
-                # messages, and rclpy 7.1 gives no publisher ids to tell them apart
-                self._unmatched.add(topic)
-                self.exit_status = 1
-                self.get_logger().error(
-                    f'a best-effort publisher joined {topic}, which is recorded reliably: '
-                    'its messages are NOT recorded. Restart the recorder to record both '
-                    '(it then subscribes best effort)')
+                self._add_best_effort_reader(topic)
         for name in list(self._provenance_pending):
             if self._param_clients[name].services_are_ready():
                 self._provenance_pending.discard(name)
@@ -241,32 +242,46 @@ class RecorderNode(Node):
                                qos_yaml([qos_dict(q) for q in offered]),
                                str(publishers[0].topic_type_hash))
         self._received[topic] = 0
-        holder: dict[str, Any] = {}
-        holder['sub'] = self.create_subscription(
-            msg_class, topic, lambda data: self._on_message(topic, holder['sub'], data), qos,
-            raw=True)
-        self._subs[topic] = holder['sub']
+        self._subs[topic] = self._reader(topic, msg_class, qos)
         if qos.reliability == ReliabilityPolicy.RELIABLE:
             self._reliable.add(topic)
         self.get_logger().info(f'recording {topic} ({msgtype})')
 
-    def _on_message(self, topic: str, sub, data: bytes) -> None:
+    def _reader(self, topic: str, msg_class, qos: QoSProfile):
+        holder: dict[str, Any] = {}
+        holder['sub'] = wants_info(self.create_subscription(
+            msg_class, topic, with_info(
+                lambda data, info: self._on_message(topic, holder['sub'], data, info)),
+            qos, raw=True))
+        return holder['sub']
+
+    def _add_best_effort_reader(self, topic: str) -> None:
+        """A reliable reader cannot match a best-effort publisher: read the topic best effort
+        too, and record the first copy of each message (see core/bag/copies.py)."""
+        first = self._subs[topic]
+        qos = QoSProfile(history=first.qos_profile.history, depth=first.qos_profile.depth,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+        self._copies[topic] = CopyFilter()
+        self._second[topic] = self._reader(topic, first.msg_type, qos)
+        self.get_logger().info(
+            f'a best-effort publisher joined {topic}, recorded reliably so far: reading it '
+            'best effort too, each message recorded once')
+
+    def _on_message(self, topic: str, sub, data: bytes, info: dict) -> None:
         if not self.finished.done():
-            self._write_queued(topic, sub, data)
+            self._write_queued(topic, sub, (data, info))
 
-    def _write_queued(self, topic: str, sub, data: bytes | None) -> None:
-        """Queue data and every message already waiting on sub for writing."""
+    def _write_queued(self, topic: str, sub, taken: tuple[bytes, dict] | None) -> None:
+        """Queue the message taken and every message already waiting on sub for writing."""
         clock, writer = self.get_clock(), self._writer
-        if data is not None:
-            writer.make_room()
-            self._write(topic, data, clock.now().nanoseconds)
-        for more in queued(sub):
+        copies = self._copies.get(topic)
+        for data, info in itertools.chain((taken,) if taken else (), queued_with_info(sub)):
+            if copies is not None and not copies.admit(id(sub), sample_key(info, data)):
+                continue
             writer.make_room()  # a slow disk holds the executor back here, before the stamp
-            self._write(topic, more, clock.now().nanoseconds)
-
-    def _write(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        self._writer.write(topic, data, log_time_ns)
-        self._received[topic] += 1
+            self._writer.write(topic, data, clock.now().nanoseconds)
+            self._received[topic] += 1
 
     def _check_writing(self) -> None:
         if not self.finished.done() and self._writer.error is not None:
