@@ -448,3 +448,17 @@ def test_a_set_parameters_request_is_applied_all_or_nothing():
         results = set_params(g, client, beta=0.01, gamma=0.005)  # beta alone would be refused
         assert [r.successful for r in results] == [True, True]
         assert stage.runner.stage.params == (StageParams(beta=0.01, gamma=0.005),)
+
+
+def test_use_sim_time_set_at_run_time_hands_the_ticks_to_clock():
+    """A stage started on wall time follows /clock once use_sim_time is set (its old timer
+    kept the next call on the wall clock, far ahead of sim time, and never fired)."""
+    with graph() as g:
+        stage = g.add(PiezoStageNode(context=g.context))
+        probe = Probe(g)
+        probe.connected()
+        g.wait_for(lambda: len(probe.states) > 5, what='wall-time samples')
+        assert stage.set_parameters([Parameter('use_sim_time', value=True)])[0].successful
+        for k in range(1, 30):
+            probe.tick(T0_NS + k * P_NS)
+        assert probe.states.stamps[-1] == T0_NS + 29 * P_NS

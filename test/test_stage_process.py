@@ -10,7 +10,11 @@ from pathlib import Path
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rosgraph_msgs.msg import Clock
 from ros_helpers import fifo_allowed, graph
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from piezo_ros.core import StageParams
@@ -150,3 +154,62 @@ def test_piezo_experiment_refuses_bad_arguments_in_one_line(tmp_path, args, reas
                           timeout=60)
     assert proc.returncode == 2 and reason in proc.stderr.splitlines()[-1], proc.stderr
     assert 'Traceback' not in proc.stderr and not (tmp_path / 'x').exists()
+
+
+def test_the_executable_ticks_on_the_model_grid_through_rate_and_sim_time_changes():
+    """The executable's loop ticks the stage itself (not an rclpy timer, see
+    PiezoStageNode.tick_externally): each sample on the model's grid, a new rate_hz from the
+    next step, and use_sim_time set at run time hands the ticks back to /clock (before,
+    the old timer kept its next call on the wall clock, and the stage stopped)."""
+    proc = subprocess.Popen(stage_command() + [
+        '--ros-args', '-p', 'rate_hz:=500.0', '-p', 'outputs:=[joint_states]', '-p',
+        'realtime_priority:=0'], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, env=os.environ.copy())
+    try:
+        with graph() as g:
+            node = g.add(Node('tick_probe', context=g.context))
+            stamps: list[int] = []
+            node.create_subscription(JointState, 'joint_states', lambda m: stamps.append(
+                m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec), 1000)
+            client = AsyncParameterClient(node, 'piezo_stage')
+
+            def alive(condition):
+                def check() -> bool:
+                    assert proc.poll() is None, proc.stdout.read()
+                    return condition()
+                return check
+
+            g.wait_for(alive(lambda: len(stamps) > 100 and client.services_are_ready()),
+                       timeout_s=30.0, what='the stage process')
+            periods = {b - a for a, b in zip(stamps[1:], stamps[2:])}
+            assert periods and all(p % 2_000_000 == 0 for p in periods), periods
+            assert min(periods) == 2_000_000
+            results = g.wait_future(client.set_parameters([Parameter('rate_hz', value=250.0)]))
+            assert results.results[0].successful
+            first = len(stamps)
+            g.wait_for(alive(lambda: len(stamps) > first + 50), what='ticks at 250 Hz')
+            later = {b - a for a, b in zip(stamps[first + 2:], stamps[first + 3:])}
+            assert all(p % 4_000_000 == 0 for p in later) and min(later) == 4_000_000, later
+            clock = node.create_publisher(Clock, '/clock', 10)
+            results = g.wait_future(client.set_parameters([Parameter('use_sim_time', value=True)]))
+            assert results.results[0].successful
+            g.wait_for(alive(lambda: clock.get_subscription_count() > 0),
+                       what='the stage subscribed to /clock')
+            sim_ns = [1_000_000_000_000 + k * 4_000_000 for k in range(40)]
+            seen = len(stamps)
+            for before, t_ns in zip([None] + sim_ns, sim_ns):
+                msg = Clock()
+                msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
+                clock.publish(msg)
+                if before is not None:  # a timer on sim time may fire at the next /clock
+                    g.wait_for(alive(lambda: len(stamps) > seen and stamps[-1] >= before),
+                               what=f'a sample stamped at the sim time {before} ns')
+            after = stamps[seen:]  # on the /clock steps, strictly increasing, keeping up
+            assert set(after) <= set(sim_ns) and after == sorted(set(after)), after
+            assert after[-1] >= sim_ns[-2]
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out

@@ -63,6 +63,19 @@ class Finishing(Protocol):
     exit_status: int
 
 
+@runtime_checkable
+class Ticking(Protocol):
+    """A node whose periodic work the executable's loop may drive itself:
+    `tick_externally` hands it over (False: the node keeps its own timer), `until_tick_s`
+    gives the seconds to the next tick (None while the node's timer ticks)."""
+
+    def tick_externally(self) -> bool: ...
+
+    def until_tick_s(self) -> float | None: ...
+
+    def tick(self) -> None: ...
+
+
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 
@@ -74,9 +87,9 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
     A signal stops the loop but not the context: callbacks already queued still run and
     the node is destroyed while it can still take messages, so nothing in flight is lost.
     A second signal calls on_repeated_signal(node) (the recorder stops waiting for its
-    backlog). Invalid start-up parameters, a malformed parameters file or a refused bag
-    path end the process with status 2 and one log line; a Finishing node's exit_status
-    is the process's.
+    backlog). A Ticking node is ticked by this loop where it agrees. Invalid start-up
+    parameters, a malformed parameters file or a refused bag path end the process with
+    status 2 and one log line; a Finishing node's exit_status is the process's.
     """
     stop: list[int] = []
     node: Node | None = None
@@ -107,10 +120,15 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
         executor = make_executor(node)
         executor.add_node(node)
         finishing = isinstance(node, Finishing)
+        ticking = isinstance(node, Ticking) and node.tick_externally()
         # a spin_once loop: EventsExecutor.spin() of Jazzy's rclpy 7.1 neither services
         # timers reliably nor returns on shutdown
         while not stop and node.context.ok() and not (finishing and node.finished.done()):
-            executor.spin_once(timeout_sec=0.1)
+            wait_s = node.until_tick_s() if ticking else None
+            if wait_s is not None and wait_s <= 0.0:
+                node.tick()
+            else:  # callbacks meanwhile, up to the tick
+                executor.spin_once(timeout_sec=0.1 if wait_s is None else min(wait_s, 0.1))
         if stop:
             executor.spin_once(timeout_sec=0.0)  # what was already taken gets its callback
     except ExternalShutdownException:

@@ -164,6 +164,7 @@ class PiezoStageNode(Node):
         self._ticks = self._late_ticks = self._samples = 0
         self._published_ns: int | None = None
         self._tick_clock_ns = 0  # the clock when the last tick read it
+        self._external_ticks = False  # see tick_externally
         self._timer = self._start_timer(rate_hz)
         self._configure_servo(config)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -182,12 +183,41 @@ class PiezoStageNode(Node):
         return self._runner
 
     def _start_timer(self, rate_hz: float):
+        """The rclpy timer of the ticks, or None while the executable's loop ticks the node
+        (see `tick_externally`)."""
         now = self.get_clock().now().nanoseconds
         if self._runner.t_ns is None and now > 0:
             self._runner.start(now)
-        return self.create_timer(1.0 / rate_hz, self._on_tick)
+        if self._external_ticks:
+            return None
+        return self.create_timer(1.0 / rate_hz, self.tick)
 
-    def _on_tick(self) -> None:
+    def tick_externally(self) -> bool:
+        """Let the caller's loop call `tick` when `until_tick_s` says, instead of an rclpy
+        timer; refused under sim time, where the timer follows /clock.
+
+        rclpy's EventsExecutor runs timers in a thread of its own that hands each expiry to
+        the executor thread: 51 us of CPU per tick on this machine, 97 us under SCHED_FIFO,
+        where waiting in spin_once for the next step costs 40 us and a bare sleep loop 30 us.
+        """
+        if self.get_parameter('use_sim_time').value:
+            return False
+        self.destroy_timer(self._timer)
+        self._timer, self._external_ticks = None, True
+        return True
+
+    def until_tick_s(self) -> float | None:
+        """Seconds until the model's next step falls due on the node's clock (<= 0: due),
+        while the caller ticks the node; else None. Counted on the model's own grid, so
+        the ticks keep their phase to it whatever the monotonic clock does."""
+        if not self._external_ticks or self._runner.t_ns is None:
+            return None
+        now = self.get_clock().now().nanoseconds
+        return (self._runner.t_ns + self._runner.period_ns - now) * 1e-9
+
+    def tick(self) -> None:
+        """Advance the model to the clock and publish the new sample (the timer's callback,
+        or called by the executable's loop)."""
         self._tick_clock_ns = self.get_clock().now().nanoseconds
         result = self._runner.advance_to(self._tick_clock_ns)
         if result.jumped_back:
@@ -298,8 +328,16 @@ class PiezoStageNode(Node):
         if 'rate_hz' in changed and _period_ns(config.rate_hz) != self._runner.period_ns:
             self._runner.set_period(_period_ns(config.rate_hz),
                                     self.get_clock().now().nanoseconds)
-            self.destroy_timer(self._timer)
+            if self._timer is not None:
+                self.destroy_timer(self._timer)
             self._timer = self._start_timer(config.rate_hz)
+        if 'use_sim_time' in changed:
+            # a timer keeps the next call it had on the old clock (far ahead of a fresh sim
+            # time, or long past): a new one on the new clock; sim time needs a timer
+            self._external_ticks &= not self.get_parameter('use_sim_time').value
+            if self._timer is not None:
+                self.destroy_timer(self._timer)
+            self._timer = self._start_timer(1e9 / self._runner.period_ns)
         if changed & {n for n, _, _ in SERVO} or 'rate_hz' in changed or changed & {
                 'voltage_min', 'voltage_max'}:
             self._configure_servo(config)
