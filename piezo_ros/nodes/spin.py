@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
@@ -69,11 +70,20 @@ class Ticking(Protocol):
     `tick_externally` hands it over (False: the node keeps its own timer), `until_tick_s`
     gives the seconds to the next tick (None while the node's timer ticks)."""
 
+    tick_period_s: float
+
     def tick_externally(self) -> bool: ...
 
     def until_tick_s(self) -> float | None: ...
 
     def tick(self) -> None: ...
+
+
+def _final_sleep_s(period_s: float) -> float:
+    """The last stretch before a tick that the loop sleeps instead of waiting in the executor:
+    spin_once wakes 180 us late at p99 on this machine, time.sleep 75-85 us. A tenth of the
+    period, at most 100 us, so that the executor keeps nine tenths for callbacks."""
+    return min(1e-4, 0.1 * period_s)
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
@@ -125,10 +135,16 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
         # timers reliably nor returns on shutdown
         while not stop and node.context.ok() and not (finishing and node.finished.done()):
             wait_s = node.until_tick_s() if ticking else None
-            if wait_s is not None and wait_s <= 0.0:
+            if wait_s is None:
+                executor.spin_once(timeout_sec=0.1)
+            elif wait_s <= 0.0:
                 node.tick()
-            else:  # callbacks meanwhile, up to the tick
-                executor.spin_once(timeout_sec=0.1 if wait_s is None else min(wait_s, 0.1))
+            else:  # callbacks meanwhile; the last stretch slept (see _final_sleep_s)
+                final_s = _final_sleep_s(node.tick_period_s)
+                if wait_s <= final_s:
+                    time.sleep(wait_s)
+                else:
+                    executor.spin_once(timeout_sec=min(wait_s - final_s, 0.1))
         if stop:
             executor.spin_once(timeout_sec=0.0)  # what was already taken gets its callback
     except ExternalShutdownException:

@@ -206,6 +206,11 @@ class PiezoStageNode(Node):
         self._timer, self._external_ticks = None, True
         return True
 
+    @property
+    def tick_period_s(self) -> float:
+        """The model's step [s]."""
+        return self._runner.period_ns * 1e-9
+
     def until_tick_s(self) -> float | None:
         """Seconds until the model's next step falls due on the node's clock (<= 0: due),
         while the caller ticks the node; else None. Counted on the model's own grid, so
