@@ -106,7 +106,6 @@ class BoucWen:
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
             self._y_inf_towards = self.alpha_d / self._c_towards
             self._y_inf_away = self.alpha_d / self._c_away
-            self._dy_inf = self._y_inf_towards - self._y_inf_away
         self._fast = bool(np.all(self._c_towards > 0.0) and np.all(self._c_away > 0.0)
                           and np.all(np.isfinite(self._y_inf_towards))
                           and np.all(np.isfinite(self._y_inf_away)))
@@ -133,9 +132,12 @@ class BoucWen:
         y = s * z
         towards = y < 0.0
         # chosen, not c_away plus a difference: that would round a tiny beta - gamma to 0
-        minus_c = np.where(towards, self._minus_c_towards, self._minus_c_away)
-        y_new = y - (self._y_inf_away + towards * self._dy_inf - y) * np.expm1(
-            minus_c * np.abs(du))
+        decay = np.where(towards, self._minus_c_towards, self._minus_c_away)
+        decay *= np.abs(du)
+        y_new = np.where(towards, self._y_inf_towards, self._y_inf_away)
+        y_new -= y
+        y_new *= np.expm1(decay, out=decay)
+        np.subtract(y, y_new, out=y_new)
         crossed = towards & (y_new > 0.0)
         if crossed.any():  # on from z = 0 at the other rate, after the travel to get there
             i = np.flatnonzero(crossed)
