@@ -79,10 +79,17 @@ class Ticking(Protocol):
     def tick(self) -> None: ...
 
 
-def _final_sleep_s(period_s: float) -> float:
-    """The last stretch before a tick that the loop sleeps instead of waiting in the executor:
-    spin_once wakes 180 us late at p99 on this machine, time.sleep 75-85 us. A tenth of the
-    period, at most 100 us, so that the executor keeps nine tenths for callbacks."""
+def _final_sleep_s(period_s: float, executor: Executor) -> float:
+    """The last stretch before a tick that the loop sleeps instead of waiting in the executor.
+
+    On this machine, at 1 kHz under SCHED_FIFO, a tick reached through the EventsExecutor's
+    spin_once comes 180 us late at p99, 75-115 us with its last 100 us slept; through the
+    SingleThreadedExecutor (a wait set built in Python each time) 210 us with 100 us slept,
+    115 us with 300 us. The executor keeps the rest of the period for callbacks (at least
+    nine tenths, seven tenths for the SingleThreadedExecutor).
+    """
+    if isinstance(executor, SingleThreadedExecutor):
+        return min(3e-4, 0.3 * period_s)
     return min(1e-4, 0.1 * period_s)
 
 
@@ -140,7 +147,7 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
             elif wait_s <= 0.0:
                 node.tick()
             else:  # callbacks meanwhile; the last stretch slept (see _final_sleep_s)
-                final_s = _final_sleep_s(node.tick_period_s)
+                final_s = _final_sleep_s(node.tick_period_s, executor)
                 if wait_s <= final_s:
                     time.sleep(wait_s)
                 else:
