@@ -22,9 +22,9 @@ from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
 from piezo_ros.core.bag import BackgroundWriter, BagError, BagWriter, message_definition
+from piezo_ros.core.bag.copies import CopyFilter, sample_key
 from piezo_ros.core.bag.metadata import qos_yaml
 from piezo_ros.core.model.params import ParameterError
-from piezo_ros.core.bag.copies import CopyFilter, sample_key
 from piezo_ros.nodes.intake import queued_with_info, wants_info, with_info
 from piezo_ros.nodes.params import declare
 from piezo_ros.nodes.spin import run
