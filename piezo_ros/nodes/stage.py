@@ -192,6 +192,12 @@ class PiezoStageNode(Node):
             return None
         return self.create_timer(1.0 / rate_hz, self.tick)
 
+    def _restart_timer(self) -> None:
+        """The ticks' timer anew, at the model's step, on the node's current clock."""
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self._timer = self._start_timer(1e9 / self._runner.period_ns)
+
     def tick_externally(self) -> bool:
         """Let the caller's loop call `tick` when `until_tick_s` says, instead of an rclpy
         timer; refused under sim time, where the timer follows /clock.
@@ -333,16 +339,12 @@ class PiezoStageNode(Node):
         if 'rate_hz' in changed and _period_ns(config.rate_hz) != self._runner.period_ns:
             self._runner.set_period(_period_ns(config.rate_hz),
                                     self.get_clock().now().nanoseconds)
-            if self._timer is not None:
-                self.destroy_timer(self._timer)
-            self._timer = self._start_timer(config.rate_hz)
+            self._restart_timer()
         if 'use_sim_time' in changed:
             # a timer keeps the next call it had on the old clock (far ahead of a fresh sim
             # time, or long past): a new one on the new clock; sim time needs a timer
             self._external_ticks &= not self.get_parameter('use_sim_time').value
-            if self._timer is not None:
-                self.destroy_timer(self._timer)
-            self._timer = self._start_timer(1e9 / self._runner.period_ns)
+            self._restart_timer()
         if changed & {n for n, _, _ in SERVO} or 'rate_hz' in changed or changed & {
                 'voltage_min', 'voltage_max'}:
             self._configure_servo(config)
