@@ -41,6 +41,11 @@ def test_one_cycle_equals_the_replay_of_its_input_timeline(one_cycle_bag):
     the replay of applied_commands at the joint_states stamps gives it back."""
     e = load_experiment(one_cycle_bag)
     row = analyse(e)
+    # the bag begins before the waveform: at rest, ahead of the first command
+    applied = read_joint_states(one_cycle_bag, 'applied_commands')
+    first_command_ns = applied.stamps_ns[np.flatnonzero(applied.effort[:, 0] != 0.0)[0]]
+    assert e.recorded.displacement[0] == 0.0
+    assert read_joint_states(one_cycle_bag, 'joint_states').stamps_ns[0] < first_command_ns
     peak = row.offline.peak_displacement_m
     assert 80e-6 < peak < 85e-6
     assert np.max(np.abs(e.recorded.displacement - e.offline.displacement)) <= 1e-12 * peak

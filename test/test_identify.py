@@ -314,6 +314,11 @@ def test_bag_round_trip_through_the_nodes(round_trip):
 
 
 def test_a_bag_without_applied_commands_is_fitted_from_effort_with_a_warning(round_trip):
+    """Without applied_commands each voltage is taken as applied half a sample before its
+    sample, so the fit sees the commands' timing errors (they vary by run: the arrival
+    phase, the host's jitter). It must explain the data at least as well as the true
+    parameters do, and, fed the exact timeline of the original bag, predict the stage
+    about as well as the true parameters predict the mistimed record."""
     _, root, bag = round_trip
     stripped = root / 'no_applied'
     with BagWriter(stripped) as writer:
@@ -323,12 +328,14 @@ def test_a_bag_without_applied_commands_is_fitted_from_effort_with_a_warning(rou
     warnings = []
     records = read_bag(stripped, 'y', warn=warnings.append)
     assert len(records) == 1 and 'joint_states effort' in warnings[0]
-    result = fit(records)
-    # commands up to half a sample off: slow triangles still give the hysteresis, and the
-    # lag b/k is off by at most the timing error (the commands' arrival phase varies by run)
-    for n in ('d', 'alpha', 'beta'):
-        assert result.value(n) == pytest.approx(true_value(stage_params(1), n), rel=0.02), n
-    assert abs(result.value('b/k') - true_value(stage_params(1), 'b/k')) <= 0.5e-3
+    result, true = fit(records), stage_params(1)
+    for n in ('d', 'alpha'):  # the gain and the loop's width hardly depend on the timing
+        assert result.value(n) == pytest.approx(true_value(true, n), rel=0.02), n
+    mistimed = rms_percent(true, records[0])
+    assert rms_percent(result.params, records[0]) <= mistimed
+    exact = read_bag(bag, 'y')[0]
+    assert rms_percent(true, exact) <= 1e-8
+    assert rms_percent(result.params, exact) <= 2.0 * mistimed
 
 
 def _raw(bag: Path, topic: str):

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 from bags import mcap_messages, rosbags_messages
+from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -66,6 +67,10 @@ def test_records_stage_and_waveform_with_provenance(tmp_path):
         probe = g.add(Node('rec_probe', context=g.context))
         heard: list[float] = []  # an independent subscriber, for what the waveform sent
         probe.create_subscription(Float64, 'voltage', lambda m: heard.append(m.data), 1000)
+        reports: list[dict[str, str]] = []
+        probe.create_subscription(DiagnosticArray, 'diagnostics', lambda m: reports.extend(
+            {'message': s.message, **{v.key: v.value for v in s.values}}
+            for s in m.status if s.name == '/piezo_recorder'), 10)
         voltage = next(p for p in wave.publishers if p.topic_name == '/voltage')
         g.wait_for(lambda: voltage.get_subscription_count() >= 3,  # stage, recorder, probe
                    what='the waveform matched by its subscribers')
@@ -81,8 +86,14 @@ def test_records_stage_and_waveform_with_provenance(tmp_path):
                    what='done signal and the final value')
         rec.close()
         received = rec.received
+        g.wait_for(lambda: reports and reports[-1]['message'] == 'closed',
+                   what='diagnostics of the closed recording')
         del stage
     assert counts_in_metadata(bag) == received
+    assert {k.removesuffix(' written'): int(v) for k, v in reports[-1].items()
+            if k.endswith(' written')} == received
+    assert {k.removesuffix(' received'): int(v) for k, v in reports[-1].items()
+            if k.endswith(' received')} == received
     # 0.5 s at 200 Hz, then the final value: all that was sent, however many ticks the host
     # let the waveform have
     assert received['/voltage'] == len(heard) > 50

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -24,6 +25,8 @@ from piezo_ros.nodes.services import call_again_until
 from piezo_ros.nodes.waveform import DONE_QOS
 
 TOPICS = (names.VOLTAGE, names.JOINT_STATES, names.APPLIED_COMMANDS, names.WAVEFORM_DONE)
+# the stage's topics, which the bag must hold from before the waveform starts
+STAGE_TOPICS = (names.JOINT_STATES, names.APPLIED_COMMANDS)
 
 
 class ExperimentError(RuntimeError):
@@ -84,14 +87,28 @@ class ExperimentRun:
         voltage = node.create_subscription(Float64, names.VOLTAGE,
                                            lambda _m: playing.append(True), 10)
 
+        recorded: set[str] = set()  # topics the recorder has received a message on
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                if status.name == f'/{names.RECORDER_NODE}':
+                    recorded.update(v.key.removesuffix(' received') for v in status.values
+                                    if v.key.endswith(' received') and v.value != '0')
+
+        node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diagnostics, 10)
+
         def recorder_ready() -> bool:
             infos = (node.get_subscriptions_info_by_topic(node.resolve_topic_name(t))
                      for t in TOPICS)
             return all(any(i.node_name == names.RECORDER_NODE for i in info) for info in infos)
 
+        # a subscription in the graph is not yet matched by the stage's publishers: wait
+        # until the recorder has heard the stage, so the bag begins before the waveform does
+        stage_topics = {node.resolve_topic_name(t) for t in STAGE_TOPICS}
         self._wait(lambda: start.service_is_ready() and stop.service_is_ready()
-                   and recorder_ready() and voltage.get_publisher_count() > 0,
-                   'the nodes to start and the recorder to subscribe')
+                   and recorder_ready() and stage_topics <= recorded
+                   and voltage.get_publisher_count() > 0,
+                   'the nodes to start and the recorder to hear the stage')
         self._call(start, 'start the waveform', took_effect=lambda: bool(playing))
         self._wait(lambda: done and done[-1], 'the waveform to finish', self.timeout_s)
         tail_end = time.monotonic() + TAIL_S  # record the stage settling after the last cycle

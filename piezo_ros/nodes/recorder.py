@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration, Infinite
 from rclpy.node import Node
@@ -119,9 +120,11 @@ class RecorderNode(Node):
             'host': socket.gethostname(), 'started_ns': str(self.get_clock().now().nanoseconds),
             'parameters': json.dumps(self._p)})
         self.create_service(Trigger, 'stop', self._on_stop)
+        self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self._discover()
         self.create_timer(self._p['discovery_period_s'], self._discover)
         self.create_timer(0.1, self._check_writing)
+        self.create_timer(1.0, self._publish_diagnostics)
         if self._p['duration_s'] > 0.0:
             self._stop_timer = self.create_timer(self._p['duration_s'], self.close)
         self.get_logger().info(f'recording to {self._writer.path}')
@@ -282,6 +285,27 @@ class RecorderNode(Node):
             writer.make_room()  # a slow disk holds the executor back here, before the stamp
             self._writer.write(topic, data, clock.now().nanoseconds)
             self._received[topic] += 1
+            if self._received[topic] == 1:  # who waits for a recording to begin hears it now
+                self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        """Per topic, messages received and written; the writer's backlog and error."""
+        error, written = self._writer.error, self._writer.written
+        values = {'queued_operations': self._writer.backlog,
+                  'receiving_waited_s': round(self._writer.waited_s, 3),
+                  **{f'{t} received': n for t, n in sorted(self._received.items())},
+                  **{f'{t} written': written.get(t, 0) for t in sorted(self._received)},
+                  **{f'{t} heard twice': n for t, n in sorted(self.mixed.items())}}
+        closed = self.finished.done()
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.ERROR if error is not None else DiagnosticStatus.OK,
+            name=self.get_fully_qualified_name(), hardware_id=str(self._writer.path),
+            message=(f'writing failed: {error}' if error is not None else
+                     'closed' if closed else 'recording'),
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
 
     def _check_writing(self) -> None:
         if not self.finished.done() and self._writer.error is not None:
