@@ -39,9 +39,10 @@ def floor_result(proc: subprocess.Popen) -> dict:
 
 def _diagnostics(probe: Probe) -> list[dict]:
     diag: list[dict] = []
-    probe.node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.append(
-        {kv.key: float(kv.value) for kv in m.status[0].values if kv.key != 'scheduling'} | {
-            'stamp': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}), 10)
+    probe.node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.extend(
+        {kv.key: float(kv.value) for kv in s.values if kv.key != 'scheduling'} | {
+            'stamp': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}
+        for s in m.status if s.name == '/piezo_stage'), 10)
     return diag
 
 

@@ -73,8 +73,8 @@ def crash_window(rate_hz: float, flush_interval_s: float = 0.5) -> list:
         probe.spin_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the recorder')
         probe.spin_for(0.5)
         start = time.perf_counter()
-        while time.perf_counter() - start < SECONDS:
-            while len(sent) < (time.perf_counter() - start) * rate_hz:
+        while (now := time.perf_counter()) - start < SECONDS:
+            while len(sent) < (now - start) * rate_hz:  # never past the end, however slow
                 try:
                     pub.publish(Float64(data=float(len(sent))))
                 except _rclpy.RCLError:  # back-pressure from the recorder: try again

@@ -87,9 +87,10 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
         with graph() as g:
             node = g.add(Node('flooder', context=g.context))
             diag: list[dict] = []
-            node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.append(
-                {kv.key: float(kv.value) for kv in m.status[0].values if kv.key != 'scheduling'}
-                | {'clock_s': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}), 10)
+            node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.extend(
+                {kv.key: float(kv.value) for kv in s.values if kv.key != 'scheduling'}
+                | {'clock_s': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}
+                for s in m.status if s.name == '/piezo_stage'), 10)  # not the recorder's
             pub = node.create_publisher(Float64, 'voltage', KEEP_ALL)
             g.wait_for(lambda: recorder_follows(node, ['/voltage', '/displacement'])
                        and len(diag) >= 3, timeout_s=30.0, what='stage and recorder')

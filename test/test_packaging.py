@@ -39,6 +39,7 @@ def test_colcon_build_installs_executables_config_and_marker(tmp_path):
             / 'piezo_ros').is_file()
     # the installed script runs from the install space (here: rejecting a bad parameter)
     site = next((prefix / 'lib').glob('python3*/site-packages'))
+    assert (site / 'piezo_ros' / 'nodes' / 'recorder_fastdds.xml').is_file()
     proc = subprocess.run(
         [sys.executable, str(prefix / 'lib' / 'piezo_ros' / 'piezo_stage'),
          '--ros-args', '-p', 'rate_hz:=0.5'],

@@ -16,6 +16,7 @@ import yaml
 from bags import mcap_messages, rosbags_messages
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -30,6 +31,7 @@ from piezo_ros.nodes.stage import PiezoStageNode
 from piezo_ros.nodes.waveform import WaveformNode
 
 REPO = Path(__file__).resolve().parents[1]
+RCLError = _rclpy.RCLError
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -174,14 +176,22 @@ class RecorderProcess:
         self.g.wait_for(up, timeout_s=30.0, what='recorder process')
         # the recorder subscribes after discovering the publisher; its reader is now matched
 
-    def publish(self, n: int, rate_hz: float | None = None) -> None:
-        start = time.perf_counter()
+    def publish(self, n: int, rate_hz: float | None = None) -> int:
+        """Publish 0 .. n-1; where the recorder holds the publisher back (a full KEEP_ALL
+        history times out), publish the same value again. Returns those retries."""
+        start, retries = time.perf_counter(), 0
         for i in range(n):
             if rate_hz:
                 while time.perf_counter() - start < i / rate_hz:
                     pass
-            self.pub.publish(Float64(data=float(i)))
+            while True:
+                try:
+                    self.pub.publish(Float64(data=float(i)))
+                    break
+                except RCLError:
+                    retries += 1
         assert self.pub.wait_for_all_acked()
+        return retries
 
     def stop(self, sig: int) -> str:
         self.proc.send_signal(sig)
@@ -209,6 +219,80 @@ def test_signal_gives_a_complete_bag(tmp_path, sig):
     assert 'messages per topic: /flood: 2000' in out
     assert counts_in_metadata(bag) == {'/flood': 2000}
     assert [m.data for _, m in rosbags_messages(bag)['/flood']] == [float(i) for i in range(2000)]
+
+
+def test_a_reliable_topic_is_not_thinned_when_the_publisher_outruns_the_recorder(tmp_path):
+    """As fast as a publisher can, into a recorder with a small queue: a reliable reader
+    that keeps only the last 100 would drop the oldest unread whenever the recorder waits
+    for its writer, and nothing would say so. It keeps all: the publisher is held back."""
+    bag, n = tmp_path / 'outrun', 40_000
+    with graph() as g:
+        rec = RecorderProcess(g, bag, '-p', 'qos_depth:=100')
+        try:
+            rec.wait_subscribed()
+            rec.publish(n)
+            out = rec.stop(signal.SIGINT)
+        finally:
+            rec.kill_if_running()
+    assert rec.proc.returncode == 0, out
+    assert [m.data for _, m in rosbags_messages(bag)['/flood']] == [float(i) for i in range(n)]
+
+
+HELD_IN_DDS = """
+import sys
+from piezo_ros.nodes.recorder import bound_reader_queues
+if sys.argv[1] == 'bounded':
+    bound_reader_queues()
+import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from std_msgs.msg import Float64
+from test_recorder import KEEP_ALL
+rclpy.init()
+node = rclpy.create_node('held_in_dds')
+sub = node.create_subscription(Float64, 'held', lambda m: None, KEEP_ALL, raw=True)
+pub = node.create_publisher(Float64, 'held', KEEP_ALL)
+while pub.get_subscription_count() == 0:
+    rclpy.spin_once(node, timeout_sec=0.01)
+sent = 0
+try:  # until the reader is full and then the publisher's own history
+    while sent < 100_000:
+        pub.publish(Float64(data=float(sent)))
+        sent += 1
+except rclpy_implementation.RCLError:
+    pass
+taken = 0
+with sub.handle:
+    while sub.handle.take_message(sub.msg_type, True) is not None:
+        taken += 1
+print(sent, taken)
+"""
+
+
+def test_the_recorder_executable_bounds_what_waits_in_its_dds_readers():
+    """What a reader holds untaken is lost at a kill: the executable keeps it to 1000
+    messages a topic (Fast DDS's default: 5000), and the publisher is held back after."""
+    def held(how: str) -> list[int]:
+        proc = subprocess.run([sys.executable, '-c', HELD_IN_DDS, how], cwd=REPO,
+                              capture_output=True, text=True, timeout=60,
+                              env=os.environ | {'PYTHONPATH': f'{REPO}:{REPO / "test"}'})
+        assert proc.returncode == 0, proc.stderr
+        return [int(v) for v in proc.stdout.split()]
+    sent, taken = held('bounded')
+    assert taken == 1000 and sent > taken
+    assert held('default')[1] == 5000
+
+
+def test_a_profiles_file_of_the_users_own_is_left_alone():
+    from piezo_ros.nodes.recorder import READER_LIMITS, bound_reader_queues
+    for env in ({'FASTRTPS_DEFAULT_PROFILES_FILE': 'mine.xml'},
+                {'FASTDDS_DEFAULT_PROFILES_FILE': 'mine.xml'},
+                {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}):
+        before = dict(env)
+        bound_reader_queues(env)
+        assert env == before
+    env = {'RMW_IMPLEMENTATION': 'rmw_fastrtps_dynamic_cpp'}
+    bound_reader_queues(env)
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(READER_LIMITS)
 
 
 def test_sigkill_leaves_readable_chunks_and_recovers(tmp_path):

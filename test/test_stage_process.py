@@ -86,7 +86,8 @@ def run_until_publishing(command: list[str]) -> tuple[set[tuple[int, int]], str,
             node.create_subscription(Float64, 'displacement', lambda m: x.append(m.data), 10)
             reported: list[str] = []
             node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: reported.extend(
-                kv.value for kv in m.status[0].values if kv.key == 'scheduling'), 10)
+                kv.value for s in m.status if s.name == '/piezo_stage'
+                for kv in s.values if kv.key == 'scheduling'), 10)
             g.wait_for(lambda: len(x) > 10 and reported, timeout_s=30.0,
                        what='the stage publishing')
             seen = policies(proc.pid)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib
 import itertools
 import json
+import os
 import socket
 import sys
 import threading
@@ -48,8 +49,8 @@ PARAMETERS = (
     ('compression', 'zstd', _ro('chunk compression: zstd, lz4 or none')),
     ('flush_interval_s', 0.5, _ro('the most a kill may lose [s]: what came in within it '
                                   'may not be on disk yet')),
-    ('qos_depth', 10000, _ro('subscription queue per topic; 0 = keep all (a reliable '
-                             'publisher then waits rather than a message is dropped)')),
+    ('qos_depth', 10000, _ro('queue of a best-effort reader; 0 = keep all (reliable '
+                             'topics are read keep-all: a publisher waits, nothing drops)')),
     ('provenance_nodes', [names.STAGE_NODE, names.WAVEFORM_NODE],
      _ro('nodes whose parameters go into the bag as metadata')),
     ('discovery_period_s', 0.1, _ro('how often to look for the topics to record [s]')),
@@ -232,12 +233,15 @@ class RecorderNode(Node):
             return
         offered = [p.qos_profile for p in publishers]
         depth = self._p['qos_depth']
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        # a reliable reader keeps all, so a backlog holds the publisher back rather than
+        # drops its oldest unread messages; its DDS queue is bounded (see main)
         qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST if depth > 0 else HistoryPolicy.KEEP_ALL,
+            history=HistoryPolicy.KEEP_LAST if depth > 0 and not reliable
+            else HistoryPolicy.KEEP_ALL,
             depth=max(depth, 1),
-            reliability=ReliabilityPolicy.BEST_EFFORT if any(
-                q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
-            else ReliabilityPolicy.RELIABLE,
+            reliability=ReliabilityPolicy.RELIABLE if reliable
+            else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if all(
                 q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
             else DurabilityPolicy.VOLATILE)
@@ -348,8 +352,27 @@ class RecorderNode(Node):
         return response
 
 
+READER_LIMITS = Path(__file__).with_name('recorder_fastdds.xml')
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def bound_reader_queues(environ=os.environ) -> None:
+    """Have Fast DDS keep at most 1000 messages per reader in this process (its default is
+    5000), unless the user gave a profiles file of their own.
+
+    What waits in a reader's DDS queue is lost at a kill, uncounted by the flush interval:
+    with 5000, a recorder that publishers outran lost 0.6-0.8 s at a 0.5 s interval. The
+    limit is not a ROS QoS policy, so rclpy cannot set it per subscription, and Fast DDS
+    reads the file once, when the process's first participant is created.
+    """
+    fastdds = environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp').startswith('rmw_fastrtps')
+    if fastdds and not any(environ.get(k) for k in PROFILE_VARIABLES):
+        environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(READER_LIMITS)
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_recorder`."""
+    bound_reader_queues()
     # while the writing thread compresses and indexes a chunk, the executor thread waits for
     # the GIL up to the switch interval before it can stamp a message: 0.5 ms, not 5 ms
     sys.setswitchinterval(5e-4)
