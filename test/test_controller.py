@@ -104,3 +104,37 @@ def test_bad_gains_or_compensator_exit_with_a_reason():
         proc = subprocess.run([sys.executable, '-m', 'piezo_ros.nodes.controller', '--ros-args',
                                *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and reason in proc.stderr, proc.stderr
+
+
+def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
+    """`cli/reference.py`, the reference of the closed-loop rows through the nodes: once
+    `position` has a subscriber it names its start, then sends the triangle at 1 kHz from
+    there, each value that of its send time."""
+    import subprocess
+    import sys
+
+    from ros_helpers import graph
+
+    from piezo_ros.core.analysis.closed_loop import REFERENCES
+    from piezo_ros.nodes.intake import wants_info, with_info
+    from rclpy.node import Node
+    got: list[tuple[float, int]] = []
+    with graph() as g:
+        node = g.add(Node('reference_probe', context=g.context))
+        wants_info(node.create_subscription(Float64, 'position', with_info(
+            lambda m, info: got.append((m.data, info['source_timestamp']))), 5000))
+        proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference', '1.0', '1.5'],
+                                stdout=subprocess.PIPE, text=True)
+        t0_ns = int(proc.stdout.readline())
+        sent = int(proc.stdout.readline())  # at its end
+        g.wait_for(lambda: len(got) == sent, what='all it sent')
+    assert proc.wait(timeout=10) == 0
+    values, sources = np.array([v for v, _ in got]), np.array([s for _, s in got])
+    assert sources[0] >= t0_ns and 1400 <= sent <= 1501  # 1 kHz, a missed period skipped
+    # each value is the triangle's at an instant after the previous send and before its own
+    t_s = (sources - t0_ns) * 1e-9
+    grid = np.linspace(np.r_[0.0, t_s[:-1]], t_s, 65)  # 65 instants across each interval
+    r = REFERENCES[1.0].sample(grid.ravel())[0].reshape(grid.shape)
+    step = np.max(np.abs(np.diff(r, axis=0)), axis=0)  # the grid's resolution
+    assert np.all((values >= r.min(axis=0) - step) & (values <= r.max(axis=0) + step))
+    assert np.ptp(values) > 50e-6

@@ -4,6 +4,7 @@ a table of tracking errors and figures."""
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 import time
 from dataclasses import fields
@@ -21,16 +22,19 @@ SECONDS = 4.0  # of the 1 kHz reference through the nodes; the first period is n
 
 
 def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> dict:
-    """The reference sent at 1 kHz on `position` by this process to the stage in servo mode
-    (host 'servo') or to piezo_controller driving the stage (host 'controller'); tracking
-    error from the stamped joint_states, the controller's CPU, and the latency from a
-    sample to the command answering it."""
+    """The reference sent at 1 kHz on `position` (by a process of its own) to the stage in
+    servo mode (host 'servo') or to piezo_controller driving the stage (host 'controller');
+    tracking error from the stamped joint_states, the controller's CPU, and the latency
+    from a sample to the command answering it."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64, Float64MultiArray
+    from std_msgs.msg import Float64MultiArray
+
+    from piezo_ros.core.cdr import decode_joint_state
+    from piezo_ros.nodes.intake import wants_info, with_info
 
     ref = REFERENCES[frequency_hz]
     comp = [p for f in fields(StageParams) for p in ('-p', f'compensator_{f.name}:='
@@ -41,42 +45,53 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
         procs.append(start('piezo_ros.nodes.controller', *comp))
     context = Context()
     rclpy.init(context=context)
-    states: list[tuple[int, float, int]] = []
+    received: list[tuple[bytes, int]] = []  # joint_states, decoded afterwards
     commands: list[int] = []
     try:
         node = Node(f'closed_loop_{host}', context=context)
-        executor = SingleThreadedExecutor(context=context)
+        # the lightest taker (raw messages, the EventsExecutor): it shares two cores with
+        # the stage, the controller and the reference
+        executor = EventsExecutor(context=context)
         executor.add_node(node)
-        node.create_subscription(JointState, 'joint_states', lambda m, info: states.append((
-            m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.position[0],
-            info['source_timestamp'])), 1000)
-        node.create_subscription(Float64MultiArray, 'voltage_commands',
-                                 lambda _m, info: commands.append(info['source_timestamp']),
-                                 1000)
-        position = node.create_publisher(Float64, 'position', 10)
+        wants_info(node.create_subscription(JointState, 'joint_states', with_info(
+            lambda data, info: received.append((data, info['source_timestamp']))), 1000,
+            raw=True))
+        wants_info(node.create_subscription(Float64MultiArray, 'voltage_commands', with_info(
+            lambda _data, info: commands.append(info['source_timestamp'])), 1000, raw=True))
         deadline = time.monotonic() + 30.0
-        while not (len(states) > 10 and position.get_subscription_count() > 0):
+        while len(received) <= 10:
             if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
                 raise RuntimeError(f'the {host} loop did not start')
             executor.spin_once(timeout_sec=0.01)
-        t0 = node.get_clock().now().nanoseconds
-        cpu0 = cpu_seconds(procs[-1].pid)
-        node.create_timer(1e-3, lambda: position.publish(Float64(data=float(ref.sample(
-            np.array([(node.get_clock().now().nanoseconds - t0) * 1e-9]))[0][0]))))
-        first = len(states)
-        end = time.monotonic() + SECONDS
-        while time.monotonic() < end:
+        # the reference from a process of its own (see cli/reference.py); it says when
+        procs.append(subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference',
+                                       repr(frequency_hz), repr(SECONDS)],
+                                      stdout=subprocess.PIPE, text=True))
+        line = procs[-1].stdout.readline()
+        if not line:
+            raise RuntimeError(f'the reference for the {host} loop did not start')
+        t0 = int(line)
+        while node.get_clock().now().nanoseconds < t0:
             executor.spin_once(timeout_sec=0.01)
-        cpu = (cpu_seconds(procs[-1].pid) - cpu0) / SECONDS
+        cpu0 = cpu_seconds(procs[-2].pid)
+        while procs[-1].poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+        if procs[-1].returncode != 0:
+            raise RuntimeError(f'the reference for the {host} loop ended with '
+                               f'{procs[-1].returncode}')
+        cpu = (cpu_seconds(procs[-2].pid) - cpu0) / SECONDS
         executor.shutdown()
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
         for p in procs:
             stop(p)
+    states = [(stamp, arrays[0][0], source) for (stamp, _names, arrays), source in (
+        (decode_joint_state(data), source) for data, source in received)]
+    first = next(i for i, s in enumerate(states) if s[0] >= t0)
     t = (np.array([s[0] for s in states[first:]]) - t0) * 1e-9
     x = np.array([s[1] for s in states[first:]])
-    keep = t >= 1.0 / frequency_hz
+    keep = (t >= 1.0 / frequency_hz) & (t < SECONDS)  # while the reference was sent
     e = x[keep] - ref.sample(t[keep])[0]
     out = {'rms': 100.0 * float(np.sqrt(np.mean(e ** 2))) / SPAN_M,
            'max': 100.0 * float(np.max(np.abs(e))) / SPAN_M, 'cpu': cpu,

@@ -1,0 +1,59 @@
+"""`python -m piezo_ros.cli.reference FREQUENCY_HZ SECONDS`: the closed-loop reference on
+`position` at 1 kHz from a process of its own, for `closed_loop.through_nodes`.
+
+Sent by a timer of the process that also takes the 2 kHz of feedback and commands it
+measures, 13-15 % of the samples came over 1.5 ms late (up to 5 ms; from a thread of it,
+up to 51 ms), and the tracking error counted the reference's lateness as the loop's. Here
+a loop sleeps to each deadline on the system clock (ROS time), as the bench's floor does.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from piezo_ros.core.analysis.closed_loop import REFERENCES
+
+PERIOD_NS = 1_000_000
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Once `position` has a subscriber, print the start T0 (system clock, ns; 0.2 s
+    ahead, for the subscriber's side of the match), send REFERENCES[FREQUENCY_HZ] from then
+    for SECONDS, and print how many were sent; 1 if nothing subscribed within 30 s."""
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import Float64
+
+    frequency_hz, seconds = sys.argv[1:3] if argv is None else argv
+    ref = REFERENCES[float(frequency_hz)]
+    rclpy.init()
+    try:
+        node = Node('closed_loop_reference')
+        position = node.create_publisher(Float64, 'position', 10)
+        deadline = time.monotonic() + 30.0
+        while position.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                print('reference: nothing subscribed to position in 30 s', file=sys.stderr)
+                return 1
+            time.sleep(1e-3)  # discovery runs in the middleware's threads
+        t0_ns = time.time_ns() + 200_000_000
+        end_ns = t0_ns + round(float(seconds) * 1e9)
+        print(t0_ns, flush=True)
+        due, sent = t0_ns, 0
+        while due <= end_ns:
+            time.sleep(max(0.0, (due - time.time_ns()) * 1e-9))
+            now = time.time_ns()
+            t_s = (now - t0_ns) * 1e-9
+            position.publish(Float64(data=float(ref.sample(np.array([t_s]))[0][0])))
+            sent += 1
+            due += PERIOD_NS * max(1, -(-(now - due) // PERIOD_NS))  # a missed one is skipped
+        print(sent, flush=True)
+        return 0
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
