@@ -100,8 +100,11 @@ def main() -> None:
                 [crash_window(rate) for rate in (20_000.0, 60_000.0)],
                 'Lost window: from the sending of the first message missing in the recovered '
                 'bag to the kill. The recorder flushes by age during a backlog and holds the '
-                'executor back when the writer falls behind, so what a kill loses came in '
-                'within the last flush interval. Target: <= flush_interval_s.')
+                'executor back when the writer falls behind, so what it has taken and a kill '
+                'loses came in within the last flush interval; its readers keep all, at most '
+                '1000 messages each waiting in DDS (nodes/recorder_fastdds.xml), and the '
+                'KEEP_ALL publisher is held back. What the publisher still holds '
+                'unacknowledged counts in the window too. Target: <= flush_interval_s.')
     rows = []
     for n_topics in (1, 4):
         best = None
