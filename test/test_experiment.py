@@ -44,8 +44,8 @@ def test_one_cycle_equals_the_replay_of_its_input_timeline(one_cycle_bag):
     # the bag begins before the waveform: at rest, ahead of the first command
     applied = read_joint_states(one_cycle_bag, 'applied_commands')
     first_command_ns = applied.stamps_ns[np.flatnonzero(applied.effort[:, 0] != 0.0)[0]]
-    assert e.recorded.displacement[0] == 0.0
-    assert read_joint_states(one_cycle_bag, 'joint_states').stamps_ns[0] < first_command_ns
+    states = read_joint_states(one_cycle_bag, 'joint_states')
+    assert states.stamps_ns[0] < first_command_ns and states.position[0, 0] == 0.0
     peak = row.offline.peak_displacement_m
     assert 80e-6 < peak < 85e-6
     assert np.max(np.abs(e.recorded.displacement - e.offline.displacement)) <= 1e-12 * peak
