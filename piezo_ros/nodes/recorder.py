@@ -360,10 +360,11 @@ def bound_reader_queues(environ=os.environ) -> None:
     """Have Fast DDS keep at most 1000 messages per reader in this process (its default is
     5000), unless the user gave a profiles file of their own.
 
-    What waits in a reader's DDS queue is lost at a kill, uncounted by the flush interval:
-    with 5000, a recorder that publishers outran lost 0.6-0.8 s at a 0.5 s interval. The
-    limit is not a ROS QoS policy, so rclpy cannot set it per subscription, and Fast DDS
-    reads the file once, when the process's first participant is created.
+    What waits in a reader's DDS queue is lost at a kill, uncounted by the flush interval.
+    Publishers asking more than the recorder takes, a kill lost 0.25-0.67 s with 5000 at a
+    0.5 s interval (six runs), 0.27-0.45 s with 1000 (ten). The limit is not a ROS QoS
+    policy, so rclpy cannot set it per subscription, and Fast DDS reads the file once, when
+    the process's first participant is created.
     """
     fastdds = environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp').startswith('rmw_fastrtps')
     if fastdds and not any(environ.get(k) for k in PROFILE_VARIABLES):
