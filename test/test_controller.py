@@ -107,9 +107,9 @@ def test_bad_gains_or_compensator_exit_with_a_reason():
 
 
 def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
-    """`cli/reference.py`, the reference of the closed-loop rows through the nodes: once
-    `position` has a subscriber it names its start, then sends the triangle at 1 kHz from
-    there, each value that of its send time."""
+    """`cli/reference.py`, the reference of the closed-loop rows through the nodes: once a
+    subscriber has acknowledged the start's value it names its start, then sends the
+    triangle at 1 kHz from there, each value that of its send time."""
     import subprocess
     import sys
 
@@ -127,9 +127,11 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
                                 stdout=subprocess.PIPE, text=True)
         t0_ns = int(proc.stdout.readline())
         sent = int(proc.stdout.readline())  # at its end
-        g.wait_for(lambda: len(got) == sent, what='all it sent')
+        g.wait_for(lambda: len(got) == sent + 1, what='all it sent')
     assert proc.wait(timeout=10) == 0
-    values, sources = np.array([v for v, _ in got]), np.array([s for _, s in got])
+    # first the start's value, acknowledged before T0 (so the reader had matched)
+    assert got[0][0] == REFERENCES[1.0].sample(np.zeros(1))[0][0] and got[0][1] < t0_ns
+    values, sources = np.array([v for v, _ in got[1:]]), np.array([s for _, s in got[1:]])
     assert sources[0] >= t0_ns and 1400 <= sent <= 1501  # 1 kHz, a missed period skipped
     # each value is the triangle's at an instant after the previous send and before its own
     t_s = (sources - t0_ns) * 1e-9

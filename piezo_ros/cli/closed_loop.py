@@ -58,8 +58,15 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
             raw=True))
         wants_info(node.create_subscription(Float64MultiArray, 'voltage_commands', with_info(
             lambda _data, info: commands.append(info['source_timestamp'])), 1000, raw=True))
+        applied = [0]  # what the stage applied: its start, then the controller's commands
+        node.create_subscription(JointState, 'applied_commands',
+                                 lambda _data: applied.__setitem__(0, applied[0] + 1), 1000,
+                                 raw=True)
+        # the loop closed: the stage heard, and (host 'controller') the controller's commands
+        # reach the stage. A publisher a peer has not matched yet loses what it sends: one
+        # run's controller went unheard for 2.7 s, and its error counted 45 % RMS
         deadline = time.monotonic() + 30.0
-        while len(received) <= 10:
+        while len(received) <= 10 or (host == 'controller' and applied[0] < 3):
             if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
                 raise RuntimeError(f'the {host} loop did not start')
             executor.spin_once(timeout_sec=0.01)

@@ -19,10 +19,12 @@ PERIOD_NS = 1_000_000
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Once `position` has a subscriber, print the start T0 (system clock, ns; 0.2 s
-    ahead, for the subscriber's side of the match), send REFERENCES[FREQUENCY_HZ] from then
-    for SECONDS, and print how many were sent; 1 if nothing subscribed within 30 s."""
+    """Once a subscriber of `position` has acknowledged the start's value, print the start
+    T0 (system clock, ns; 0.1 s ahead), send REFERENCES[FREQUENCY_HZ] from then for
+    SECONDS, and print how many were sent; 1 if nothing subscribed and acknowledged within
+    30 s."""
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.node import Node
     from std_msgs.msg import Float64
 
@@ -38,7 +40,14 @@ def main(argv: list[str] | None = None) -> int:
                 print('reference: nothing subscribed to position in 30 s', file=sys.stderr)
                 return 1
             time.sleep(1e-3)  # discovery runs in the middleware's threads
-        t0_ns = time.time_ns() + 200_000_000
+        # matched on this side only: a reader that has not matched this writer yet drops
+        # what it sends (one run's loop went unreferenced for 2.7 s). Its acknowledgement
+        # of a first value, the start's, says the reader has it
+        position.publish(Float64(data=float(ref.sample(np.zeros(1))[0][0])))
+        if not position.wait_for_all_acked(Duration(seconds=30.0)):
+            print('reference: the subscriber did not acknowledge within 30 s', file=sys.stderr)
+            return 1
+        t0_ns = time.time_ns() + 100_000_000
         end_ns = t0_ns + round(float(seconds) * 1e9)
         print(t0_ns, flush=True)
         due, sent = t0_ns, 0
