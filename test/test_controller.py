@@ -95,6 +95,37 @@ def test_stale_feedback_is_detected_and_nothing_is_sent():
         assert ctl.stale_events == 1 and ctl.commands_sent == sent
 
 
+def test_after_an_outage_the_loop_takes_over_without_a_kick():
+    """200 ms without feedback while the reference ramps on: the next sample's error is
+    the ramp's 10 um. Integrated over the gap it would have thrown the integrator by
+    ki e gap = 360 V, to the voltage limit; the loop takes over from the applied voltages
+    instead, as at its first sample, and moves on by what the error asks."""
+    from std_msgs.msg import Float64MultiArray
+
+    def reference(k: int) -> float:
+        return 5e-6 + 50e-6 * k * 1e-3  # 50 um/s
+
+    sent: list[float] = []
+    with started() as (g, stage, probe):
+        ctl = controller(g)
+        probe.node.create_subscription(Float64MultiArray, 'voltage_commands',
+                                       lambda m: sent.append(m.data[0]), 1000)
+        lockstep(g, stage, probe, ctl, 200, reference)
+        g.wait_for(lambda: len(sent) == ctl.commands_sent, what='the commands')
+        before, n0 = sent[-1], len(sent)
+        position = probe.node.create_publisher(Float64, 'position', 10)
+        for k in (400, *range(401, 420)):  # the first: 200 ms after the last sample
+            position.publish(Float64(data=float(reference(k))))
+            g.wait_for(lambda: ctl.servo.target[0] == float(reference(k)), what='the target')
+            probe.tick(T0_NS + k * P_NS)
+            g.wait_for(lambda: ctl._last_stamp_ns == T0_NS + k * P_NS, what=f'sample {k}')
+        g.wait_for(lambda: len(sent) == ctl.commands_sent, what='the commands')
+        after = sent[n0:]
+    kick = GAINS.kp * (reference(420) - reference(200)) * 1.5  # what the error asks, at most
+    assert max(after) - before <= kick < 150.0 - before, (before, max(after))
+    assert ctl.feedback_gaps == 1 and len(after) == 19  # the first sample takes over
+
+
 def test_bad_gains_or_compensator_exit_with_a_reason():
     import subprocess
     import sys

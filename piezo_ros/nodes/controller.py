@@ -68,6 +68,7 @@ class ControllerNode(Node):
         self._last_seen_ns = 0
         self.stale = False
         self.stale_events = 0
+        self.feedback_gaps = 0  # samples after an outage, where the loop took over anew
         self.commands_sent = 0
         self._pub = self.create_publisher(Float64MultiArray, names.VOLTAGE_COMMANDS, 10)
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
@@ -111,11 +112,20 @@ class ControllerNode(Node):
             return
         if list(msg.name) != self._joints or stamp <= self._last_stamp_ns:
             return  # another stage, or a sample out of order: not this loop's
-        self._period_s = (stamp - self._last_stamp_ns) * 1e-9
+        gap_s = (stamp - self._last_stamp_ns) * 1e-9
         self._last_stamp_ns = stamp
         if self.stale:
             self.stale = False
             self.get_logger().info('feedback is back')
+        if self._period_s and gap_s > self.get_parameter('stale_periods').value * self._period_s:
+            # after an outage the loop takes over again from the applied voltages, as at
+            # its first sample: integrated over the gap at the error it ends with, the
+            # integrator jumps by ki e gap (200 ms at a 10 um error: a command of 150 V, the
+            # limit, where the voltage was 20 V)
+            self.feedback_gaps += 1
+            self._servo.engage(np.asarray(msg.effort, float), x)
+            return
+        self._period_s = gap_s
         u = self._servo.step(x, self._period_s)
         self._pub.publish(Float64MultiArray(data=array('d', u.tobytes())))
         self.commands_sent += 1
@@ -153,6 +163,7 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         values = {'stale': int(self.stale), 'stale_events': self.stale_events,
+                  'feedback_gaps': self.feedback_gaps,
                   'commands_sent': self.commands_sent, 'period_s': self._period_s,
                   'targets_clamped': self._servo.targets_clamped if self._servo else 0}
         status = DiagnosticStatus(
