@@ -157,5 +157,13 @@ def test_report_of_a_killed_bag_says_to_recover_it(one_cycle_bag, tmp_path):
                     str(recovered)], check=True, capture_output=True)
     kept = load_experiment(recovered)  # what was kept is a bag the analysis reads
     assert 0.3 < kept.recorded.time[-1] < 1.0
+    # the timeline is whole up to its last command kept: the recorder may have taken a
+    # sample before a command stamped earlier (two topics, two readers), and the cut fell
+    # between them
+    applied = read_joint_states(recovered, 'applied_commands')
+    moves_ns = applied.stamps_ns[np.isnan(applied.position[:, 0])]
+    whole = kept.recorded.time <= (moves_ns[-1] - moves_ns[0]) * 1e-9
+    assert np.mean(whole) > 0.5
     peak = np.max(kept.recorded.displacement)
-    assert np.max(np.abs(kept.recorded.displacement - kept.offline.displacement)) <= 1e-12 * peak
+    assert np.max(np.abs(kept.recorded.displacement - kept.offline.displacement)[whole]) \
+        <= 1e-12 * peak
