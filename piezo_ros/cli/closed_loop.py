@@ -58,18 +58,18 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
             raw=True))
         wants_info(node.create_subscription(Float64MultiArray, 'voltage_commands', with_info(
             lambda _data, info: commands.append(info['source_timestamp'])), 1000, raw=True))
-        applied = [0]  # what the stage applied: its start, then the controller's commands
-        node.create_subscription(JointState, 'applied_commands',
-                                 lambda _data: applied.__setitem__(0, applied[0] + 1), 1000,
+        applied: list[bytes] = []  # what the stage applied: its start, then the commands
+        node.create_subscription(JointState, 'applied_commands', applied.append, 1000,
                                  raw=True)
         # the loop closed: the stage heard, and (host 'controller') the controller's commands
         # reach the stage. A publisher a peer has not matched yet loses what it sends: one
         # run's controller went unheard for 2.7 s, and its error counted 45 % RMS
         deadline = time.monotonic() + 30.0
-        while len(received) <= 10 or (host == 'controller' and applied[0] < 3):
+        while len(received) <= 10 or (host == 'controller' and len(applied) < 3):
             if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
                 raise RuntimeError(f'the {host} loop did not start')
             executor.spin_once(timeout_sec=0.01)
+        measured = procs[-1]  # the controller, or the stage in servo mode
         # the reference from a process of its own (see cli/reference.py); it says when
         procs.append(subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference',
                                        repr(frequency_hz), repr(SECONDS)],
@@ -80,13 +80,13 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
         t0 = int(line)
         while node.get_clock().now().nanoseconds < t0:
             executor.spin_once(timeout_sec=0.01)
-        cpu0 = cpu_seconds(procs[-2].pid)
+        cpu0 = cpu_seconds(measured.pid)
         while procs[-1].poll() is None:
             executor.spin_once(timeout_sec=0.01)
         if procs[-1].returncode != 0:
             raise RuntimeError(f'the reference for the {host} loop ended with '
                                f'{procs[-1].returncode}')
-        cpu = (cpu_seconds(procs[-2].pid) - cpu0) / SECONDS
+        cpu = (cpu_seconds(measured.pid) - cpu0) / SECONDS
         executor.shutdown()
         node.destroy_node()
     finally:
