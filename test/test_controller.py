@@ -140,7 +140,9 @@ def test_bad_gains_or_compensator_exit_with_a_reason():
 def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
     """`cli/reference.py`, the reference of the closed-loop rows through the nodes: once a
     subscriber has acknowledged the start's value it names its start, then sends the
-    triangle at 1 kHz from there, each value that of its send time."""
+    triangle at 1 kHz from there, each value that of its send time, and loses none while its
+    reader stalls."""
+    import os
     import subprocess
     import sys
 
@@ -157,7 +159,13 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
         proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference', '1.0', '1.5'],
                                 stdout=subprocess.PIPE, text=True)
         t0_ns = int(proc.stdout.readline())
+        # a reader stalled for a second, as a loaded host does: a depth-10 history
+        # overwrote what it had not acknowledged, and values were lost
+        me = os.getpid()
+        stall = subprocess.Popen(['sh', '-c', f'sleep 0.3; kill -STOP {me}; sleep 1; '
+                                  f'kill -CONT {me}'])
         sent = int(proc.stdout.readline())  # at its end
+        assert stall.wait(timeout=10) == 0
         g.wait_for(lambda: len(got) == sent + 1, what='all it sent')
     assert proc.wait(timeout=10) == 0
     # first the start's value, acknowledged before T0 (so the reader had matched)

@@ -21,11 +21,12 @@ PERIOD_NS = 1_000_000
 def main(argv: list[str] | None = None) -> int:
     """Once a subscriber of `position` has acknowledged the start's value, print the start
     T0 (system clock, ns; 0.1 s ahead), send REFERENCES[FREQUENCY_HZ] from then for
-    SECONDS, and print how many were sent; 1 if nothing subscribed and acknowledged within
-    30 s."""
+    SECONDS, and print how many were sent once all are acknowledged; 1 if nothing subscribed
+    and acknowledged within 30 s."""
     import rclpy
     from rclpy.duration import Duration
     from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
 
     frequency_hz, seconds = sys.argv[1:3] if argv is None else argv
@@ -33,7 +34,10 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     try:
         node = Node('closed_loop_reference')
-        position = node.create_publisher(Float64, 'position', 10)
+        # keep all until acknowledged: a depth-10 history overwrote values a loaded reader
+        # had not acknowledged yet, and they were lost
+        position = node.create_publisher(Float64, 'position', QoSProfile(
+            history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
         deadline = time.monotonic() + 30.0
         while position.get_subscription_count() == 0:
             if time.monotonic() > deadline:
@@ -58,6 +62,11 @@ def main(argv: list[str] | None = None) -> int:
             position.publish(Float64(data=float(ref.sample(np.array([t_s]))[0][0])))
             sent += 1
             due += PERIOD_NS * max(1, -(-(now - due) // PERIOD_NS))  # a missed one is skipped
+        # the last values may still be in flight: an exit now would drop them
+        if not position.wait_for_all_acked(Duration(seconds=30.0)):
+            print('reference: the subscriber did not acknowledge all within 30 s',
+                  file=sys.stderr)
+            return 1
         print(sent, flush=True)
         return 0
     finally:
