@@ -19,7 +19,7 @@ def main() -> None:
                 r = next(x for x in runs
                          if (x.mode, x.frequency_hz, x.compensator) == (mode, f, c))
                 row.append(f'{r.rms_percent():.3g} / {r.max_percent():.3g}')
-        rows.append(row + ['', '', ''])
+        rows.append(row + ['', '', '', ''])
     twin = next(x for x in runs if (x.mode, x.frequency_hz, x.compensator) == (
         MODES[-1], 1.0, 'nominal')).rms_percent()
     for host in ('servo', 'controller'):
@@ -27,18 +27,20 @@ def main() -> None:
         rows.append([MODES[-1], f'{host} over DDS, 1 kHz, wall time',
                      f'{r["rms"]:.3g} / {r["max"]:.3g} ({r["rms"] / twin:.2f}x the twin)',
                      '', '', '', f'{r["cpu"]:.2f}', f'{r.get("p50_ms", float("nan")):.3f}',
-                     f'{r.get("p99_ms", float("nan")):.3f}'])
+                     f'{r.get("p99_ms", float("nan")):.3f}', f'{r["silent_ms"]:.0f}'])
     write_table('closed_loop', 'Closed-loop tracking of a 0 -> 60 µm triangle, RMS / max '
                 'error in % of the range',
                 ['mode', 'host', '1 Hz nominal', '1 Hz mismatched', '10 Hz nominal',
                  '10 Hz mismatched', 'CPU of the last process [cores]',
-                 'feedback to command p50 [ms]', 'p99 [ms]'], rows,
+                 'feedback to command p50 [ms]', 'p99 [ms]', 'longest silence [ms]'], rows,
                 'Offline: the core\'s stage at 1 kHz. Through the nodes: the reference sent at '
                 '1 kHz by a process of its own (piezo_ros.cli.reference), the error from the '
                 'stamped joint_states from the first second to the last reference sent; the '
                 'feedback taken raw on an EventsExecutor; latency from the source timestamp of '
                 'a joint_states sample '
-                'to that of the voltage_commands answering it. Targets: nominal feedforward '
+                'to that of the voltage_commands answering it; longest silence: the longest '
+                'with no stage sample received or no reference sent (the host kept a process '
+                'from running: the loop cannot act then). Targets: nominal feedforward '
                 '<= 0.01 %; mismatched feedforward + PID <= 0.5 % (1 Hz), <= 2 % (10 Hz); the '
                 'controller over DDS within 2x its offline twin at 1 Hz.')
 

@@ -140,8 +140,8 @@ def test_bad_gains_or_compensator_exit_with_a_reason():
 def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
     """`cli/reference.py`, the reference of the closed-loop rows through the nodes: once a
     subscriber has acknowledged the start's value it names its start, then sends the
-    triangle at 1 kHz from there, each value that of its send time, and loses none while its
-    reader stalls."""
+    triangle at 1 kHz from there, each value that of its send time; it loses none while its
+    reader stalls, and reports how long it was kept from sending."""
     import os
     import subprocess
     import sys
@@ -159,12 +159,13 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
         proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference', '1.0', '1.5'],
                                 stdout=subprocess.PIPE, text=True)
         t0_ns = int(proc.stdout.readline())
-        # a reader stalled for a second, as a loaded host does: a depth-10 history
-        # overwrote what it had not acknowledged, and values were lost
-        me = os.getpid()
-        stall = subprocess.Popen(['sh', '-c', f'sleep 0.3; kill -STOP {me}; sleep 1; '
-                                  f'kill -CONT {me}'])
-        sent = int(proc.stdout.readline())  # at its end
+        # the reference kept from sending for 0.3 s, then its reader stalled for 0.6 s, as
+        # a loaded host does: a depth-10 history overwrote what that reader had not
+        # acknowledged, and values were lost
+        stall = subprocess.Popen(['sh', '-c', f'sleep 0.2; kill -STOP {proc.pid}; sleep 0.3; '
+                                  f'kill -CONT {proc.pid}; sleep 0.2; kill -STOP {os.getpid()}; '
+                                  f'sleep 0.6; kill -CONT {os.getpid()}'])
+        sent, longest_ns = int(proc.stdout.readline()), int(proc.stdout.readline())  # at its end
         assert stall.wait(timeout=10) == 0
         g.wait_for(lambda: len(got) == sent + 1, what='all it sent')
     assert proc.wait(timeout=10) == 0
@@ -173,6 +174,9 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
     values, sources = np.array([v for v, _ in got[1:]]), np.array([s for _, s in got[1:]])
     # from T0 on, one a period at most (a missed period is skipped, not sent in a burst)
     assert sources[0] >= t0_ns and 0 < sent <= 1501
+    # the longest silence it reports is the one its reader saw (it sends just after it reads
+    # the clock), here the 0.3 s it was stopped
+    assert abs(longest_ns - np.diff(np.r_[t0_ns, sources]).max()) < 5e6 and longest_ns > 2.5e8
     # each value is the triangle's at an instant after the previous send and before its own
     t_s = (sources - t0_ns) * 1e-9
     grid = np.linspace(np.r_[0.0, t_s[:-1]], t_s, 65)  # 65 instants across each interval

@@ -24,8 +24,9 @@ SECONDS = 4.0  # of the 1 kHz reference through the nodes; the first period is n
 def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> dict:
     """The reference sent at 1 kHz on `position` (by a process of its own) to the stage in
     servo mode (host 'servo') or to piezo_controller driving the stage (host 'controller');
-    tracking error from the stamped joint_states, the controller's CPU, and the latency
-    from a sample to the command answering it."""
+    tracking error from the stamped joint_states, the controller's CPU, the latency from a
+    sample to the command answering it, and the longest with no stage sample or no
+    reference sent."""
     import rclpy
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor
@@ -86,6 +87,8 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
         if procs[-1].returncode != 0:
             raise RuntimeError(f'the reference for the {host} loop ended with '
                                f'{procs[-1].returncode}')
+        procs[-1].stdout.readline()  # how many it sent
+        reference_silent_s = int(procs[-1].stdout.readline()) * 1e-9
         cpu = (cpu_seconds(measured.pid) - cpu0) / SECONDS
         executor.shutdown()
         node.destroy_node()
@@ -100,9 +103,12 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
     x = np.array([s[1] for s in states[first:]])
     keep = (t >= 1.0 / frequency_hz) & (t < SECONDS)  # while the reference was sent
     e = x[keep] - ref.sample(t[keep])[0]
+    # the host's part: the longest with no sample from the stage, or no value sent by the
+    # reference (a loop cannot act while the host keeps its process from running)
+    silent_ms = 1e3 * max(float(np.max(np.diff(t[keep]))), reference_silent_s)
     out = {'rms': 100.0 * float(np.sqrt(np.mean(e ** 2))) / SPAN_M,
            'max': 100.0 * float(np.max(np.abs(e))) / SPAN_M, 'cpu': cpu,
-           'time_s': t, 'x': x}
+           'silent_ms': silent_ms, 'time_s': t, 'x': x}
     if commands:
         sources, cmd = np.array([s[2] for s in states]), np.array(commands)
         i = np.searchsorted(sources, cmd) - 1  # the sample each command answers
@@ -113,15 +119,16 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
 
 def nodes_table(offline, frequency: float) -> str:
     """The servo law through the nodes beside its offline twin."""
-    lines = ['| host | compensator | RMS / max [%] | offline twin RMS [%] | ratio |',
-             '|---|---|---|---|---|']
+    lines = ['| host | compensator | RMS / max [%] | offline twin RMS [%] | ratio | '
+             'longest silence [ms] |', '|---|---|---|---|---|---|']
     for host in ('servo', 'controller'):
         for name, comp in (('nominal', StageParams()), ('mismatched', MISMATCHED)):
             r = through_nodes(host, frequency, comp)
             twin = next(x for x in offline if (x.mode, x.frequency_hz, x.compensator) == (
                 MODES[-1], frequency, name)).rms_percent()
             lines.append(f'| {host} over DDS, 1 kHz, wall time | {name} | {r["rms"]:.3g} / '
-                         f'{r["max"]:.3g} | {twin:.3g} | {r["rms"] / twin:.2f} |')
+                         f'{r["max"]:.3g} | {twin:.3g} | {r["rms"] / twin:.2f} | '
+                         f'{r["silent_ms"]:.0f} |')
     return '\n'.join(lines) + '\n'
 
 

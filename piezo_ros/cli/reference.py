@@ -20,9 +20,10 @@ PERIOD_NS = 1_000_000
 
 def main(argv: list[str] | None = None) -> int:
     """Once a subscriber of `position` has acknowledged the start's value, print the start
-    T0 (system clock, ns; 0.1 s ahead), send REFERENCES[FREQUENCY_HZ] from then for
-    SECONDS, and print how many were sent once all are acknowledged; 1 if nothing subscribed
-    and acknowledged within 30 s."""
+    T0 (system clock, ns; 0.1 s ahead) and send REFERENCES[FREQUENCY_HZ] from then for
+    SECONDS. Once all are acknowledged, print how many were sent and the longest interval
+    between two sends, T0 the first (ns: how long the host kept it from sending). 1 if
+    nothing subscribed and acknowledged within 30 s."""
     import rclpy
     from rclpy.duration import Duration
     from rclpy.node import Node
@@ -54,20 +55,21 @@ def main(argv: list[str] | None = None) -> int:
         t0_ns = time.time_ns() + 100_000_000
         end_ns = t0_ns + round(float(seconds) * 1e9)
         print(t0_ns, flush=True)
-        due, sent = t0_ns, 0
+        due, sent, last, longest = t0_ns, 0, t0_ns, 0
         while due <= end_ns:
             time.sleep(max(0.0, (due - time.time_ns()) * 1e-9))
             now = time.time_ns()
             t_s = (now - t0_ns) * 1e-9
             position.publish(Float64(data=float(ref.sample(np.array([t_s]))[0][0])))
             sent += 1
+            longest, last = max(longest, now - last), now
             due += PERIOD_NS * max(1, -(-(now - due) // PERIOD_NS))  # a missed one is skipped
         # the last values may still be in flight: an exit now would drop them
         if not position.wait_for_all_acked(Duration(seconds=30.0)):
             print('reference: the subscriber did not acknowledge all within 30 s',
                   file=sys.stderr)
             return 1
-        print(sent, flush=True)
+        print(sent, longest, sep='\n', flush=True)
         return 0
     finally:
         rclpy.try_shutdown()
