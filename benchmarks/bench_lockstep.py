@@ -84,10 +84,10 @@ def main() -> None:
                  ['the same nodes spun in wall time (EventsExecutor)', '1 (by definition)',
                   f'{cpu_step:.0f} CPU ({100 * cpu_share:.0f} % of a core)', '']],
                 'Each step: /clock to both nodes, the stage\'s tick and joint_states, the '
-                'controller\'s voltage_commands back, all through DDS in one process, then a '
-                'marker message to find the queue empty. The wall-time row is the CPU the '
+                'controller\'s voltage_commands back, all through DDS in one process, the '
+                'executor\'s queue run until it is empty. The wall-time row is the CPU the '
                 'same work costs when the nodes are spun normally: the difference per step is '
-                'the lockstep\'s own overhead (the two /clock deliveries and the marker).')
+                'the lockstep\'s own overhead (the two /clock deliveries and the wait for them).')
 
 
 if __name__ == '__main__':

@@ -82,3 +82,22 @@ def test_wait_for_match_both_ways_and_its_timeout(sim):
     lonely = sim.node.create_publisher(Float64, 'nobody_listens', 10)
     with pytest.raises(LockstepError, match='nobody_listens to match 1 endpoint'):
         sim.wait_for_match(lonely, 1, timeout_s=0.2)
+
+
+def test_a_callback_that_keeps_publishing_to_itself_is_stopped_with_a_reason(sim, monkeypatch):
+    """A step runs the executor's queue until it is empty; a callback answering its own
+    topic keeps it full. The sim stops it at the step's wall-time limit with a reason
+    instead of spinning for ever."""
+    from rclpy.node import Node
+
+    import piezo_ros.testing.sim as sim_module
+    from piezo_ros.testing.sim import LockstepError
+
+    monkeypatch.setattr(sim_module, 'SETTLE_TIMEOUT_S', 1.0)
+    echo = sim.add(Node('echo'))
+    pub = echo.create_publisher(Float64, 'ping', 10)
+    echo.create_subscription(Float64, 'ping', pub.publish, 10)
+    sim.advance(0.001)
+    pub.publish(Float64(data=1.0))
+    with pytest.raises(LockstepError, match='did not settle within 1 s'):
+        sim.advance(0.001)

@@ -159,8 +159,7 @@ def test_alone(sim):
         sim.advance(0.01)
         time.sleep(0.01)  # wall time for the other's discovery traffic to arrive
         assert sorted(sim.node.get_node_names()) == ['piezo_sim', 'piezo_stage']
-        sub = [s for s in sim.node.subscriptions if s.topic_name == '/_piezo_sim_settled'][0]
-        assert sub.get_publisher_count() == 1
+        assert sim.node.count_publishers('/clock') == 1  # its own sim's alone
     (me.parent / (os.environ['WHO'] + '.done')).write_text('')
     while not (me.parent / (other + '.done')).exists():
         assert time.monotonic() < deadline

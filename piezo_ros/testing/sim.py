@@ -12,8 +12,8 @@ Messages cross DDS: in one process Fast DDS hands a message to each reliable rea
 history as it is published, and the reader's event joins the executor's queue then. The
 executor is rclpy's EventsExecutor (its queue is in order, and it runs about twice as fast
 as the SingleThreadedExecutor). A step is over when every node's clock shows it (the time
-sources listen to /clock best effort, which arrives a little later) and then a marker
-message the sim sends itself comes out of the queue first, with no timer of any node due.
+sources listen to /clock best effort, which arrives a little later), the queue has been run
+until it is empty, and no timer of any node is due.
 """
 from __future__ import annotations
 
@@ -29,15 +29,15 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Empty
 
 from piezo_ros.testing.collect import Collector
 from piezo_ros.testing.domains import DomainLease
 
 DISCOVERY_TIMEOUT_S = 20.0  # wall time for nodes of one process to find each other
 SETTLE_TIMEOUT_S = 30.0  # wall time one step may take before the sim gives up
-MARKER = '_piezo_sim_settled'
+WATCH_PERIOD_S = 0.5  # wall time between the checks of that, also while the queue runs
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -70,9 +70,9 @@ class Sim:
             self._nodes: list[Node] = []
             self._own = Node('piezo_sim', start_parameter_services=False, enable_rosout=False)
             self._clock_pub = self._own.create_publisher(Clock, '/clock', RELIABLE)
-            self._marker_pub = self._own.create_publisher(Empty, MARKER, RELIABLE)
-            self._own.create_subscription(Empty, MARKER, self._on_marker, RELIABLE)
-            self._marked = False
+            self._never = Future()  # done only by _watch: spinning until it is runs the queue
+            self._deadline = math.inf  # of the step under way (monotonic)
+            self._own.create_timer(WATCH_PERIOD_S, self._watch)
             self.executor.add_node(self._own)
         except BaseException:
             rclpy.try_shutdown()
@@ -244,36 +244,38 @@ class Sim:
                 raise LockstepError(f'timed out after {timeout_s:g} s (wall) waiting for {what}')
             self.executor.spin_once(timeout_sec=0.005)
 
-    def _on_marker(self, _msg: Empty) -> None:
-        self._marked = True
-
     def _settle(self) -> None:
-        """Spin until the marker comes out of an otherwise empty queue and no timer is due."""
+        """Spin until the queue is empty with no timer due."""
         timers = [t for n in self._nodes for t in n.timers]
-        spin = self.executor.spin_once
-        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        self._deadline = deadline = time.monotonic() + SETTLE_TIMEOUT_S
         # /clock reaches the nodes' time sources best effort, which is not handed over as it
         # is published: wait until every node's clock shows the step
         clocks = [n.get_clock() for n in self._nodes]
         while any(c.now().nanoseconds < self._ns for c in clocks):
-            spin(timeout_sec=0.0)
+            self.executor.spin_once(timeout_sec=0.0)
             self._check(deadline)
         while True:
-            # a due timer's event comes from the executor's timer thread: wait for it
-            while any(t.is_ready() for t in timers):
-                spin(timeout_sec=0.0)
-                self._check(deadline)
-            self._marked = False
-            self._marker_pub.publish(Empty())
-            spin(timeout_sec=0.0)
-            if self._marked and not any(t.is_ready() for t in timers):
+            # everything queued, and what it publishes in turn, hop after hop: with a zero
+            # timeout the EventsExecutor runs its queue until it is empty (a marker message
+            # sent to itself, which this replaced, cost a third of each step)
+            self.executor.spin_until_future_complete(self._never, timeout_sec=0.0)
+            self._check(deadline)
+            if not any(t.is_ready() for t in timers):
+                self._deadline = math.inf
                 return
-            while not self._marked:  # work was queued before the marker: run it, try again
-                spin(timeout_sec=0.0)
-                self._check(deadline)
+            # a due timer's event comes from the executor's timer thread: wait for it
+            self.executor.spin_once(timeout_sec=0.001)
+            self._check(deadline)
+
+    def _watch(self) -> None:
+        """Stop a queue that keeps running past the step's deadline (a callback that keeps
+        publishing to itself would otherwise hold `_settle` for ever)."""
+        if time.monotonic() > self._deadline and not self._never.done():
+            self._never.set_result(None)
 
     def _check(self, deadline: float) -> None:
         if time.monotonic() > deadline:
+            self._never, self._deadline = Future(), math.inf
             raise LockstepError(f'one step did not settle within {SETTLE_TIMEOUT_S:g} s of '
                                 f'wall time (t = {self.time_s:.6f} s): a callback that '
                                 'keeps publishing to itself?')
