@@ -32,17 +32,19 @@ def main() -> None:
                 'error in % of the range',
                 ['mode', 'host', '1 Hz nominal', '1 Hz mismatched', '10 Hz nominal',
                  '10 Hz mismatched', 'CPU of the last process [cores]',
-                 'feedback to command p50 [ms]', 'p99 [ms]', 'longest silence [ms]'], rows,
+                 'feedback to command p50 [ms]', 'p99 [ms]', 'longest silence [ms]'],
+                rows,
                 'Offline: the core\'s stage at 1 kHz. Through the nodes: the reference sent at '
                 '1 kHz by a process of its own (piezo_ros.cli.reference), the error from the '
                 'stamped joint_states from the first second to the last reference sent; the '
                 'feedback taken raw on an EventsExecutor; latency from the source timestamp of '
                 'a joint_states sample '
                 'to that of the voltage_commands answering it; longest silence: the longest '
-                'with no stage sample received or no reference sent (the host kept a process '
-                'from running: the loop cannot act then). Targets: nominal feedforward '
-                '<= 0.01 %; mismatched feedforward + PID <= 0.5 % (1 Hz), <= 2 % (10 Hz); the '
-                'controller over DDS within 2x its offline twin at 1 Hz.')
+                'with no stage sample or controller command received, or no reference sent '
+                '(the host kept a process from running: the loop cannot act then). '
+                'Targets: nominal feedforward <= 0.01 %; mismatched feedforward + PID '
+                '<= 0.5 % (1 Hz), <= 2 % (10 Hz); the controller over DDS within 2x its '
+                'offline twin at 1 Hz.')
 
 
 if __name__ == '__main__':

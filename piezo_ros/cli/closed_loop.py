@@ -25,8 +25,8 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
     """The reference sent at 1 kHz on `position` (by a process of its own) to the stage in
     servo mode (host 'servo') or to piezo_controller driving the stage (host 'controller');
     tracking error from the stamped joint_states, the controller's CPU, the latency from a
-    sample to the command answering it, and the longest with no stage sample or no
-    reference sent."""
+    sample to the command answering it, and the longest with no stage sample, controller
+    command or reference value."""
     import rclpy
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor
@@ -103,9 +103,13 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
     x = np.array([s[1] for s in states[first:]])
     keep = (t >= 1.0 / frequency_hz) & (t < SECONDS)  # while the reference was sent
     e = x[keep] - ref.sample(t[keep])[0]
-    # the host's part: the longest with no sample from the stage, or no value sent by the
-    # reference (a loop cannot act while the host keeps its process from running)
-    silent_ms = 1e3 * max(float(np.max(np.diff(t[keep]))), reference_silent_s)
+    # the host's part: the longest with no sample from the stage, no command from the
+    # controller or no value sent by the reference (a loop cannot act while the host keeps
+    # one of its processes from running)
+    sent_s = (np.array(commands, dtype=np.int64) - t0) * 1e-9
+    sent_s = sent_s[(sent_s >= 1.0 / frequency_hz) & (sent_s < SECONDS)]
+    silent_ms = 1e3 * max(float(np.max(np.diff(t[keep]))), reference_silent_s,
+                          float(np.max(np.diff(sent_s), initial=0.0)))
     out = {'rms': 100.0 * float(np.sqrt(np.mean(e ** 2))) / SPAN_M,
            'max': 100.0 * float(np.max(np.abs(e))) / SPAN_M, 'cpu': cpu,
            'silent_ms': silent_ms, 'time_s': t, 'x': x}
