@@ -256,8 +256,7 @@ class Sim:
             self._check(deadline)
         while True:
             # everything queued, and what it publishes in turn, hop after hop: with a zero
-            # timeout the EventsExecutor runs its queue until it is empty (a marker message
-            # sent to itself, which this replaced, cost a third of each step)
+            # timeout the EventsExecutor runs its queue until it is empty
             self.executor.spin_until_future_complete(self._never, timeout_sec=0.0)
             self._check(deadline)
             if not any(t.is_ready() for t in timers):
