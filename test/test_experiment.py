@@ -167,3 +167,42 @@ def test_report_of_a_killed_bag_says_to_recover_it(one_cycle_bag, tmp_path):
     peak = np.max(kept.recorded.displacement)
     assert np.max(np.abs(kept.recorded.displacement - kept.offline.displacement)[whole]) \
         <= 1e-12 * peak
+
+
+def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path):
+    """SIGTERM (as `kill` or a CI timeout sends) to piezo_experiment: it stops the three
+    node processes and says so, and the bag reads back. Before, it ended alone and its
+    stage, waveform and recorder went on running on the domain."""
+    import os
+    import signal
+    import time
+
+    from bags import rosbags_messages
+
+    out = tmp_path / 'terminated'
+    proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.experiment', '--cycles',
+                             '100', '--out', str(out)], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    children: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        # all three started, and the recorder has flushed samples (it does every 0.5 s)
+        while len(children) < 3 or sum(f.stat().st_size for f in out.glob('*.mcap')) < 8192:
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            children = [int(c) for c in open(f'/proc/{proc.pid}/task/{proc.pid}/children')
+                        .read().split()]
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 128 + signal.SIGTERM, err
+        assert 'terminated by SIGTERM; its nodes were stopped' in err
+        assert not [c for c in children if os.path.exists(f'/proc/{c}')]
+        assert len(rosbags_messages(out)['/joint_states']) > 10  # closed: it reads back
+    finally:
+        for pid in children:  # what the old code left behind
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from piezo_ros.cli.processes import cpu_seconds, start, stop
+from piezo_ros.cli.processes import (Terminated, cpu_seconds, raise_on_termination, start,
+                                     stop)
 from piezo_ros.core.analysis import figures
 from piezo_ros.core.analysis.closed_loop import (MISMATCHED, MODES, REFERENCES, SPAN_M,
                                                  experiments, markdown_table)
@@ -147,11 +148,15 @@ def main(argv: list[str] | None = None) -> int:
     runs = experiments()
     table = markdown_table(runs)
     if args.through_nodes:
+        raise_on_termination()
         try:
             table += '\nThe same law through the nodes, 1 Hz:\n\n' + nodes_table(runs, 1.0)
         except RuntimeError as exc:
             print(f'closed_loop: {exc}', file=sys.stderr)
             return 1
+        except Terminated as exc:
+            print(f'closed_loop: {exc}; its nodes were stopped', file=sys.stderr)
+            return 128 + exc.signum
     (args.out / 'closed_loop.md').write_text(table)
     written = [figures.tracking_error_figure(runs, 1.0, 'mismatched',
                                              args.out / 'closed_loop_error_1Hz.png'),

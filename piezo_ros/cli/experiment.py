@@ -17,6 +17,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
+from piezo_ros.cli.processes import Terminated, raise_on_termination
 from piezo_ros.core import names
 from piezo_ros.core.analysis.experiment import TAIL_S
 from piezo_ros.core.model.params import ParameterError, validate_rate
@@ -194,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         stage += ['-p', 'joint_names:=[' + ', '.join(f"'{n}'" for n in args.joint_names) + ']']
     if args.alpha:
         stage += ['-p', 'alpha:=[' + ', '.join(repr(a) for a in args.alpha) + ']']
+    raise_on_termination()
     try:
         bag = ExperimentRun(args.out, args.amplitude, args.frequency_hz, args.cycles,
                             args.rate_hz, args.log_dir or args.out.parent / 'logs',
@@ -201,6 +203,10 @@ def main(argv: list[str] | None = None) -> int:
     except ExperimentError as exc:
         print(f'piezo_experiment: {exc}', file=sys.stderr)
         return 1
+    except Terminated as exc:
+        print(f'piezo_experiment: {exc}; its nodes were stopped, and what was recorded is '
+              f'closed in {args.out}', file=sys.stderr)
+        return 128 + exc.signum
     print(f'piezo_experiment: {wave.shape}, {wave.duration_s:g} s recorded in {bag}')
     return 0
 

@@ -7,6 +7,24 @@ import subprocess
 import sys
 
 
+class Terminated(Exception):
+    """This process was asked to end (SIGTERM or SIGHUP)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(f'terminated by {signal.Signals(signum).name}')
+
+
+def raise_on_termination() -> None:
+    """Make SIGTERM and SIGHUP raise Terminated in the main thread, so that `finally` stops
+    the node processes this one started: by default they end this process alone, and its
+    nodes went on running on the domain (a stage left so doubled a later run's samples)."""
+    def handler(signum: int, _frame) -> None:
+        raise Terminated(signum)
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, handler)
+
+
 def start(module: str, *params: str) -> subprocess.Popen:
     """A node module as a process (`python -m module --ros-args params`), output discarded."""
     return subprocess.Popen([sys.executable, '-m', module, '--ros-args', *params],
