@@ -246,25 +246,32 @@ class Sim:
 
     def _settle(self) -> None:
         """Spin until the queue is empty with no timer due."""
+        self._deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        try:
+            self._run_step()
+        finally:  # also when a callback raised: the watch is for the step under way only
+            self._deadline = math.inf
+            if self._never.done():
+                self._never = Future()
+
+    def _run_step(self) -> None:
         timers = [t for n in self._nodes for t in n.timers]
-        self._deadline = deadline = time.monotonic() + SETTLE_TIMEOUT_S
         # /clock reaches the nodes' time sources best effort, which is not handed over as it
         # is published: wait until every node's clock shows the step
         clocks = [n.get_clock() for n in self._nodes]
         while any(c.now().nanoseconds < self._ns for c in clocks):
             self.executor.spin_once(timeout_sec=0.0)
-            self._check(deadline)
+            self._check()
         while True:
             # everything queued, and what it publishes in turn, hop after hop: with a zero
             # timeout the EventsExecutor runs its queue until it is empty
             self.executor.spin_until_future_complete(self._never, timeout_sec=0.0)
-            self._check(deadline)
+            self._check()
             if not any(t.is_ready() for t in timers):
-                self._deadline = math.inf
                 return
             # a due timer's event comes from the executor's timer thread: wait for it
             self.executor.spin_once(timeout_sec=0.001)
-            self._check(deadline)
+            self._check()
 
     def _watch(self) -> None:
         """Stop a queue that keeps running past the step's deadline (a callback that keeps
@@ -272,9 +279,8 @@ class Sim:
         if time.monotonic() > self._deadline and not self._never.done():
             self._never.set_result(None)
 
-    def _check(self, deadline: float) -> None:
-        if time.monotonic() > deadline:
-            self._never, self._deadline = Future(), math.inf
+    def _check(self) -> None:
+        if time.monotonic() > self._deadline:
             raise LockstepError(f'one step did not settle within {SETTLE_TIMEOUT_S:g} s of '
                                 f'wall time (t = {self.time_s:.6f} s): a callback that '
                                 'keeps publishing to itself?')
