@@ -60,6 +60,17 @@ def test_the_inverse_is_exact(p, volts):
     assert np.max(np.abs(closed - target)) <= 1e-12 * np.ptp(target) + 1e-21
 
 
+@settings(max_examples=100, deadline=None)
+@given(invertible(), paths())
+def test_one_joint_solves_as_the_vectorised_inverse_does(p, volts):
+    """The scalar path of one joint and the numpy path of many give the same voltages."""
+    target = p.d * volts * 0.5
+    one = InverseHysteresis([p]).path(target)
+    other = p.with_values(alpha=p.alpha * 0.5)  # a second, different joint
+    many = InverseHysteresis([p, other]).path(np.c_[target, target])[:, 0]
+    assert np.max(np.abs(one - many)) <= 1e-12 * (1.0 + np.max(np.abs(one)))
+
+
 def test_a_compensator_that_breaks_monotonicity_is_refused():
     with pytest.raises(ParameterError, match=r'2 alpha beta / \(beta \+ gamma\) = 2 >= 1'):
         InverseHysteresis([StageParams(alpha=1.0, beta=0.05, gamma=0.0)])

@@ -9,10 +9,12 @@ bisection finds it to round-off, joint by joint and vectorised over joints.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
+from piezo_ros.core.model.hysteresis import hysteresis_update
 from piezo_ros.core.model.params import ParameterError, StageParams
 from piezo_ros.core.model.stage import bouc_wen
 
@@ -56,6 +58,8 @@ class InverseHysteresis:
         self._ad = np.array([p.alpha * p.d for p in joints])
         self._slope_min = self._d * (1.0 - np.array([monotonicity(p) for p in joints]))
         self._tolerance = tolerance  # relative to 1 + |u|: a few ulps, round-off
+        self._one = (joints[0].d, joints[0].alpha * joints[0].d, joints[0].beta,
+                     joints[0].gamma, float(self._slope_min[0])) if len(joints) == 1 else None
         self.u = np.zeros(len(joints))
         self.z = np.zeros(len(joints))
         self.iterations = 0  # the most any step took so far
@@ -77,6 +81,10 @@ class InverseHysteresis:
                 the bracket is guaranteed and bisection converges).
         """
         y = np.broadcast_to(np.asarray(y, float), self.u.shape)
+        if self._one is not None:  # one joint: the same steps on floats, 10x faster
+            u, i = self._solve_one(float(y[0]))
+            self.iterations = max(self.iterations, i)
+            return np.array([u])
         gap = y - (self._d * self.u - self.z)  # g(u_prev) = -gap; g increases with slope s
         # the root lies between u + gap / d and u + gap / s_min (same side as gap)
         near, far = self.u + gap / self._d, self.u + gap / self._slope_min
@@ -103,6 +111,34 @@ class InverseHysteresis:
                                   f'iterations (residual {np.max(np.abs(g)):.3g} m)')
         self.iterations = max(self.iterations, i)
         return u
+
+    def _solve_one(self, y: float) -> tuple[float, int]:
+        """`solve` for one joint, step for step (the model's one-joint update is this
+        scalar closed form too)."""
+        d, ad, beta, gamma, slope_min = self._one
+        u_prev, z_prev = float(self.u[0]), float(self.z[0])
+        gap = y - (d * u_prev - z_prev)
+        near, far = u_prev + gap / d, u_prev + gap / slope_min
+        lo, hi = min(near, far), max(near, far)
+        u = near
+        for i in range(1, MAX_ITERATIONS + 1):
+            z_new = hysteresis_update(z_prev, u - u_prev, ad, beta, gamma)
+            g = (d * u - z_new) - y
+            if g == 0.0:  # exactly there: keep it
+                return u, i
+            if g < 0.0:
+                lo = u
+            else:
+                hi = u
+            s = math.copysign(1.0, u - u_prev) if u != u_prev else 0.0
+            slope = d - (ad - beta * s * z_new - gamma * abs(z_new))
+            newton = u - g / (slope if slope > 0.0 else d)
+            nxt = newton if lo < newton < hi else 0.5 * (lo + hi)
+            if abs(nxt - u) <= self._tolerance * (1.0 + abs(u)):
+                return nxt, i
+            u = nxt
+        raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
+                              f'iterations (residual {abs(g):.3g} m)')
 
     def apply(self, u: np.ndarray) -> None:
         """Move the compensator's state with the voltages actually applied."""
