@@ -139,12 +139,13 @@ def test_bad_gains_or_compensator_exit_with_a_reason():
 
 def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
     """`cli/reference.py`, the reference of the closed-loop rows through the nodes: once a
-    subscriber has acknowledged the start's value it names its start, then sends the
-    triangle at 1 kHz from there, each value that of its send time; it loses none while its
-    reader stalls, and reports how long it was kept from sending."""
+    subscriber has acknowledged the start's value and it is told to, it names its start,
+    then sends the triangle at 1 kHz from there, each value that of its send time; it
+    loses none while its reader stalls, and reports how long it was kept from sending."""
     import os
     import subprocess
     import sys
+    import time
 
     from ros_helpers import graph
 
@@ -157,8 +158,16 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
         wants_info(node.create_subscription(Float64, 'position', with_info(
             lambda m, info: got.append((m.data, info['source_timestamp']))), 5000))
         proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference', '1.0', '1.5'],
-                                stdout=subprocess.PIPE, text=True)
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        # ready once the start's value is acknowledged; it starts when told to, so that a
+        # caller can start it early and let discovery end first
+        assert proc.stdout.readline() == 'ready\n'
+        g.wait_for(lambda: len(got) == 1, what="the start's value")
+        go_ns = time.time_ns()
+        proc.stdin.write('go\n')
+        proc.stdin.flush()
         t0_ns = int(proc.stdout.readline())
+        assert t0_ns >= go_ns + 100_000_000  # 0.1 s ahead of the line that started it
         # the reference kept from sending for 0.3 s, then its reader stalled for 0.6 s, as
         # a loaded host does: a depth-10 history overwrote what that reader had not
         # acknowledged, and values were lost

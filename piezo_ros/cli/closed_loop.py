@@ -4,6 +4,7 @@ a table of tracking errors and figures."""
 from __future__ import annotations
 
 import argparse
+import select
 import subprocess
 import sys
 import time
@@ -45,6 +46,13 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
                    *(comp if host == 'servo' else []))]
     if host == 'controller':
         procs.append(start('piezo_ros.nodes.controller', *comp))
+    measured = procs[-1]  # the controller, or the stage in servo mode
+    # the reference from a process of its own (see cli/reference.py), started with the
+    # nodes so that every process has found every other before the counted window
+    reference = subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference',
+                                  repr(frequency_hz), repr(SECONDS)],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    procs.append(reference)
     context = Context()
     rclpy.init(context=context)
     received: list[tuple[bytes, int]] = []  # joint_states, decoded afterwards
@@ -63,33 +71,34 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
         applied: list[bytes] = []  # what the stage applied: its start, then the commands
         node.create_subscription(JointState, 'applied_commands', applied.append, 1000,
                                  raw=True)
-        # the loop closed: the stage heard, and (host 'controller') the controller's commands
-        # reach the stage. A publisher a peer has not matched yet loses what it sends: one
-        # run's controller went unheard for 2.7 s, and its error counted 45 % RMS
+        # the loop closed and heard here: the stage's samples and what it applied, the
+        # controller's commands (host 'controller'), and the reference's start acknowledged.
+        # A publisher a peer has not matched yet loses what it sends: one run's controller
+        # went unheard for 2.7 s, and its error counted 45 % RMS
         deadline = time.monotonic() + 30.0
-        while len(received) <= 10 or (host == 'controller' and len(applied) < 3):
+        ready = False
+        while not (ready and len(received) > 10 and len(applied) >= 3 and (
+                host == 'servo' or len(commands) >= 3)):
             if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
                 raise RuntimeError(f'the {host} loop did not start')
             executor.spin_once(timeout_sec=0.01)
-        measured = procs[-1]  # the controller, or the stage in servo mode
-        # the reference from a process of its own (see cli/reference.py); it says when
-        procs.append(subprocess.Popen([sys.executable, '-m', 'piezo_ros.cli.reference',
-                                       repr(frequency_hz), repr(SECONDS)],
-                                      stdout=subprocess.PIPE, text=True))
-        line = procs[-1].stdout.readline()
-        if not line:
-            raise RuntimeError(f'the reference for the {host} loop did not start')
-        t0 = int(line)
+            if not ready and select.select([reference.stdout], [], [], 0.0)[0]:
+                ready = reference.stdout.readline() == 'ready\n'
+                if not ready:
+                    raise RuntimeError(f'the reference for the {host} loop did not start')
+        reference.stdin.write('go\n')
+        reference.stdin.flush()
+        t0 = int(reference.stdout.readline())
         while node.get_clock().now().nanoseconds < t0:
             executor.spin_once(timeout_sec=0.01)
         cpu0 = cpu_seconds(measured.pid)
-        while procs[-1].poll() is None:
+        while reference.poll() is None:
             executor.spin_once(timeout_sec=0.01)
-        if procs[-1].returncode != 0:
+        if reference.returncode != 0:
             raise RuntimeError(f'the reference for the {host} loop ended with '
-                               f'{procs[-1].returncode}')
-        procs[-1].stdout.readline()  # how many it sent
-        reference_silent_s = int(procs[-1].stdout.readline()) * 1e-9
+                               f'{reference.returncode}')
+        reference.stdout.readline()  # how many it sent
+        reference_silent_s = int(reference.stdout.readline()) * 1e-9
         cpu = (cpu_seconds(measured.pid) - cpu0) / SECONDS
         executor.shutdown()
         node.destroy_node()

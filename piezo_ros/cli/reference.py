@@ -19,11 +19,13 @@ PERIOD_NS = 1_000_000
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Once a subscriber of `position` has acknowledged the start's value, print the start
-    T0 (system clock, ns; 0.1 s ahead) and send REFERENCES[FREQUENCY_HZ] from then for
-    SECONDS. Once all are acknowledged, print how many were sent and the longest interval
-    between two sends, T0 the first (ns: how long the host kept it from sending). 1 if
-    nothing subscribed and acknowledged within 30 s."""
+    """Once a subscriber of `position` has acknowledged the start's value, print `ready`;
+    on a line from stdin, print the start T0 (system clock, ns; 0.1 s ahead) and send
+    REFERENCES[FREQUENCY_HZ] from then for SECONDS. Once all are acknowledged, print how
+    many were sent and the longest interval between two sends, T0 the first (ns: how long
+    the host kept it from sending). 1 if nothing subscribed and acknowledged within 30 s,
+    or stdin closed before the line (the caller starts it early, with the nodes, so that
+    discovery is over when it sends)."""
     import rclpy
     from rclpy.duration import Duration
     from rclpy.node import Node
@@ -51,6 +53,10 @@ def main(argv: list[str] | None = None) -> int:
         position.publish(Float64(data=float(ref.sample(np.zeros(1))[0][0])))
         if not position.wait_for_all_acked(Duration(seconds=30.0)):
             print('reference: the subscriber did not acknowledge within 30 s', file=sys.stderr)
+            return 1
+        print('ready', flush=True)
+        if not sys.stdin.readline():
+            print('reference: stdin closed before the start', file=sys.stderr)
             return 1
         t0_ns = time.time_ns() + 100_000_000
         end_ns = t0_ns + round(float(seconds) * 1e9)
