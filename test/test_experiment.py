@@ -169,10 +169,12 @@ def test_report_of_a_killed_bag_says_to_recover_it(one_cycle_bag, tmp_path):
         <= 1e-12 * peak
 
 
-def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path):
+@pytest.mark.parametrize('signum', ['SIGTERM', 'SIGKILL'])
+def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path, signum):
     """SIGTERM (as `kill` or a CI timeout sends) to piezo_experiment: it stops the three
-    node processes and says so, and the bag reads back. Before, it ended alone and its
-    stage, waveform and recorder went on running on the domain."""
+    node processes and says so, and the bag reads back. SIGKILL: the nodes end with it (the
+    kernel sends them SIGTERM), and the recorder closes the bag. Before, it ended alone and
+    its stage, waveform and recorder went on running on the domain."""
     import os
     import signal
     import time
@@ -184,6 +186,13 @@ def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path):
                              '100', '--out', str(out)], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     children: list[int] = []
+
+    def running(pid: int) -> bool:  # not ended (a zombie has ended: its parent is gone)
+        try:
+            return open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()[0] != 'Z'
+        except FileNotFoundError:
+            return False
+
     try:
         deadline = time.monotonic() + 60
         # all three started, and the recorder has flushed samples (it does every 0.5 s)
@@ -192,11 +201,19 @@ def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path):
             children = [int(c) for c in open(f'/proc/{proc.pid}/task/{proc.pid}/children')
                         .read().split()]
             time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
+        sig = signal.Signals[signum]
+        proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 128 + signal.SIGTERM, err
-        assert 'terminated by SIGTERM; its nodes were stopped' in err
-        assert not [c for c in children if os.path.exists(f'/proc/{c}')]
+        if sig == signal.SIGTERM:
+            assert proc.returncode == 128 + signal.SIGTERM, err
+            assert 'terminated by SIGTERM; its nodes were stopped' in err
+            assert not [c for c in children if running(c)]
+        else:
+            assert proc.returncode == -signal.SIGKILL
+            deadline = time.monotonic() + 30
+            while [c for c in children if running(c)]:  # they stop on their own signal
+                assert time.monotonic() < deadline, 'the nodes outlived a killed experiment'
+                time.sleep(0.05)
         assert len(rosbags_messages(out)['/joint_states']) > 10  # closed: it reads back
     finally:
         for pid in children:  # what the old code left behind

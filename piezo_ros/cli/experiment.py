@@ -17,7 +17,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.cli.processes import Terminated, raise_on_termination
+from piezo_ros.cli.processes import Terminated, child_env, raise_on_termination
 from piezo_ros.core import names
 from piezo_ros.core.analysis.experiment import TAIL_S
 from piezo_ros.core.model.params import ParameterError, validate_rate
@@ -78,7 +78,7 @@ class ExperimentRun:
             with open(self.log_dir / f'{self.out.name}_{name}.log', 'w') as log:
                 self.procs[name] = subprocess.Popen(  # the child keeps its own copy of the file
                     [sys.executable, '-m', module, '--ros-args', *params],
-                    stdout=log, stderr=subprocess.STDOUT)
+                    stdout=log, stderr=subprocess.STDOUT, env=child_env())
         start = node.create_client(Trigger, names.START)
         stop = node.create_client(Trigger, names.STOP)
         done: list[bool] = []

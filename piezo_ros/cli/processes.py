@@ -6,6 +6,8 @@ import signal
 import subprocess
 import sys
 
+from piezo_ros.core import names
+
 
 class Terminated(Exception):
     """This process was asked to end (SIGTERM or SIGHUP)."""
@@ -25,11 +27,18 @@ def raise_on_termination() -> None:
         signal.signal(signum, handler)
 
 
+def child_env() -> dict[str, str]:
+    """This environment, with this process named as the parent a node ends with (see
+    nodes/spin.end_with_parent): a SIGKILL of this one then stops them too."""
+    return {**os.environ, names.PARENT_PID_ENV: str(os.getpid())}
+
+
 def start(module: str, *params: str) -> subprocess.Popen:
-    """A node module as a process (`python -m module --ros-args params`), output discarded."""
+    """A node module as a process (`python -m module --ros-args params`), output discarded;
+    it ends when this process does."""
     return subprocess.Popen([sys.executable, '-m', module, '--ros-args', *params],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env=os.environ.copy())
+                            env=child_env())
 
 
 def stop(proc: subprocess.Popen) -> None:

@@ -5,6 +5,8 @@ STAGE_NODE = 'piezo_stage'
 WAVEFORM_NODE = 'piezo_waveform'
 RECORDER_NODE = 'piezo_recorder'
 CONTROLLER_NODE = 'piezo_controller'
+# set by the tools that start node processes (cli/processes.py): a node ends with that parent
+PARENT_PID_ENV = 'PIEZO_PARENT_PID'
 
 # stage inputs
 VOLTAGE = 'voltage'                     # std_msgs/Float64 [V], every joint

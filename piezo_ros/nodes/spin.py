@@ -1,6 +1,8 @@
 """The entry-point pattern of every executable: init, build the node, spin, end quietly."""
 from __future__ import annotations
 
+import ctypes
+import os
 import signal
 import sys
 import time
@@ -16,6 +18,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from piezo_ros.core import names
 from piezo_ros.core.bag import BagError
 from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes.realtime import use_fifo
@@ -94,6 +97,21 @@ def _final_sleep_s(period_s: float, executor: Executor) -> float:
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def end_with_parent() -> None:
+    """SIGTERM this process when the one named in PIEZO_PARENT_PID ends, if it is the parent
+    (cli/processes.py sets it): a SIGKILL of piezo_experiment then stops its nodes the
+    orderly way, and the recorder closes its bag, where they went on running on the domain.
+    Asked for here, in the child: the parent's hook for it (preexec_fn) is unsafe in a
+    process with threads, as rclpy's."""
+    parent = os.environ.pop(names.PARENT_PID_ENV, '')  # not for what this one starts
+    if not parent.isdigit():
+        return
+    ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != int(parent):  # it ended before the request took hold
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
@@ -118,6 +136,7 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
 
     for sig in STOP_SIGNALS:
         signal.signal(sig, on_signal)
+    end_with_parent()
     status = 0
     try:
         try:
