@@ -15,6 +15,7 @@ from std_msgs.msg import Float64
 
 from benchmarks.common import write_table
 from benchmarks.procs import Probe, cpu_seconds
+from piezo_ros.cli.processes import child_env
 
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 SECONDS = 3.0
@@ -25,7 +26,8 @@ def run(rate_hz: float, n_topics: int) -> dict:
     bag = Path(tempfile.mkdtemp(prefix='piezo_bench_')) / 'bag'
     proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
                              '-p', f'output:={bag}', '-p', f'topics:=[{",".join(topics)}]'],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=child_env())
     probe = Probe('recorder_bench')
     try:
         pubs = [probe.node.create_publisher(Float64, t, KEEP_ALL) for t in topics]
@@ -65,7 +67,7 @@ def crash_window(rate_hz: float, flush_interval_s: float = 0.5) -> list:
     proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
                              '-p', f'output:={tmp / "bag"}', '-p', 'topics:=[crash]',
                              '-p', f'flush_interval_s:={flush_interval_s}'],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=child_env())
     probe = Probe('crash_bench')
     sent: list[float] = []
     try:

@@ -12,6 +12,7 @@ from std_msgs.msg import Float64
 
 from benchmarks.common import QUICK, write_table
 from benchmarks.procs import Probe
+from piezo_ros.cli.processes import child_env
 
 RUNS = 1 if QUICK else 5
 # a minimal rclpy node publishing as soon as it can: what any rclpy executable costs
@@ -23,7 +24,8 @@ BARE = ('import rclpy\nfrom rclpy.node import Node\nfrom std_msgs.msg import Flo
 def _time_to(argv: list[str], ready) -> float:
     """Seconds from exec to ready() turning true while the probe spins."""
     start = time.monotonic()
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=child_env())
     try:
         probe = ready.probe
         probe.spin_until(ready, 30.0, ' '.join(argv[-3:]))
