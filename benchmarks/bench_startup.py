@@ -14,7 +14,8 @@ from benchmarks.common import QUICK, write_table
 from benchmarks.procs import Probe
 from piezo_ros.cli.processes import child_env
 
-RUNS = 1 if QUICK else 5
+RUNS = 1 if QUICK else 9  # discovery now and then waits for a later announcement (1-3 s)
+TARGET_S = 0.6
 # a minimal rclpy node publishing as soon as it can: what any rclpy executable costs
 BARE = ('import rclpy\nfrom rclpy.node import Node\nfrom std_msgs.msg import Float64\n'
         'rclpy.init()\nn = Node("bare")\np = n.create_publisher(Float64, "bare", 10)\n'
@@ -79,25 +80,31 @@ def main() -> None:
             times = []
             for _ in range(RUNS):
                 times.append(_time_to(argv, make_ready()))
-            rows.append([name, f'{np.median(times):.3f}', f'{max(times):.3f}'])
+            rows.append(_row(name, times))
         times = []
         for i in range(RUNS):
             with tempfile.TemporaryDirectory() as tmp:
                 argv = exe + ['piezo_ros.nodes.recorder', '--ros-args', '-p',
                               f'output:={tmp}/bag', '-p', f'topics:=[startup_{i}]']
                 times.append(_time_to(argv, _Matched(probe, f'startup_{i}')))
-        rows.append(['piezo_recorder: subscribed to record', f'{np.median(times):.3f}',
-                     f'{max(times):.3f}'])
+        rows.append(_row('piezo_recorder: subscribed to record', times))
     finally:
         probe.close()
     base = float(rows[0][1])
     for row in rows:
-        row.append(f'{float(row[1]) - base:+.3f}')
+        row.insert(3, f'{float(row[1]) - base:+.3f}')
     write_table('startup', f'Start-up, exec to ready (median and max of {RUNS})',
-                ['executable', 'median [s]', 'max [s]', 'median - bare node [s]'], rows,
+                ['executable', 'median [s]', 'max [s]', 'median - bare node [s]',
+                 f'runs over {TARGET_S:g} s'], rows,
                 'Ready: a probe in this process heard the first message, or (recorder) saw '
-                'its subscription to the probe\'s topic; discovery included. Target: every '
-                'executable within 0.6 s.')
+                'its subscription to the probe\'s topic; discovery included: now and then it '
+                'waits for a later announcement, for the bare node too (the max column). '
+                f'Target: every executable within {TARGET_S:g} s (median).')
+
+
+def _row(name: str, times: list[float]) -> list[str]:
+    return [name, f'{np.median(times):.3f}', f'{max(times):.3f}',
+            f'{sum(t > TARGET_S for t in times)} of {len(times)}']
 
 
 if __name__ == '__main__':
