@@ -166,6 +166,21 @@ def test_rounded_triangle_derivatives_are_its_own():
     assert np.max(np.abs(np.diff(a))) <= 1e-3 * np.max(np.abs(a))  # continuous acceleration
 
 
+def test_the_longest_silence_is_that_of_any_process_in_the_window():
+    """The closed-loop rows' silence: the longest stretch in the window with no stamp of
+    one of the series (samples, commands), the window's edges included."""
+    from piezo_ros.core.analysis.closed_loop import longest_silence_s
+    every_ms = np.arange(0.0, 5.0, 1e-3)
+    samples = every_ms[(every_ms < 2.0) | (every_ms >= 2.05)]  # 1.999 s, then 2.050 s
+    commands = every_ms[(every_ms < 3.0) | (every_ms >= 3.12)]  # 2.999 s, then 3.120 s
+    before = every_ms[(every_ms < 0.5) | (every_ms >= 0.9)]  # 400 ms, before the window
+    assert longest_silence_s(1.0, 4.0, samples) == pytest.approx(0.051, abs=1e-9)
+    assert longest_silence_s(1.0, 4.0, samples, commands[::-1]) == pytest.approx(0.121, abs=1e-9)
+    assert longest_silence_s(1.0, 4.0, before) == pytest.approx(1e-3, abs=1e-9)
+    assert longest_silence_s(1.0, 4.0, samples, np.array([0.2, 4.5])) == 3.0  # none inside
+    assert longest_silence_s(1.0, 4.0, every_ms[every_ms < 3.7]) == pytest.approx(0.301, abs=1e-9)
+
+
 def test_the_closed_loop_experiments_write_their_table_and_figures(tmp_path):
     from piezo_ros.cli.closed_loop import main
     from piezo_ros.core.analysis.closed_loop import experiments

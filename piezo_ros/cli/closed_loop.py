@@ -17,7 +17,8 @@ from piezo_ros.cli.processes import (Terminated, cpu_seconds, raise_on_terminati
                                      stop)
 from piezo_ros.core.analysis import figures
 from piezo_ros.core.analysis.closed_loop import (MISMATCHED, MODES, REFERENCES, SPAN_M,
-                                                 experiments, markdown_table)
+                                                 experiments, longest_silence_s,
+                                                 markdown_table)
 from piezo_ros.core.model.params import StageParams
 
 SECONDS = 4.0  # of the 1 kHz reference through the nodes; the first period is not counted
@@ -116,10 +117,10 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
     # the host's part: the longest with no sample from the stage, no command from the
     # controller or no value sent by the reference (a loop cannot act while the host keeps
     # one of its processes from running)
-    sent_s = (np.array(commands, dtype=np.int64) - t0) * 1e-9
-    sent_s = sent_s[(sent_s >= 1.0 / frequency_hz) & (sent_s < SECONDS)]
-    silent_ms = 1e3 * max(float(np.max(np.diff(t[keep]))), reference_silent_s,
-                          float(np.max(np.diff(sent_s), initial=0.0)))
+    heard = [t] + ([(np.array(commands, dtype=np.int64) - t0) * 1e-9]
+                   if host == 'controller' else [])
+    silent_ms = 1e3 * max(longest_silence_s(1.0 / frequency_hz, SECONDS, *heard),
+                          reference_silent_s)
     out = {'rms': 100.0 * float(np.sqrt(np.mean(e ** 2))) / SPAN_M,
            'max': 100.0 * float(np.max(np.abs(e))) / SPAN_M, 'cpu': cpu,
            'silent_ms': silent_ms, 'time_s': t, 'x': x}

@@ -104,6 +104,18 @@ def experiments(dt_s: float = 1e-3) -> list[Tracking]:
     return out
 
 
+def longest_silence_s(start_s: float, end_s: float, *stamps_s: np.ndarray) -> float:
+    """The longest stretch of [start_s, end_s) without a stamp [s] of one of the series:
+    how long one process of a loop went unheard (the loop cannot act then). The window's
+    edges count, so a series with no stamp in it was silent throughout."""
+    longest = 0.0
+    for stamps in stamps_s:
+        stamps = np.asarray(stamps, float)
+        inside = np.sort(stamps[(stamps >= start_s) & (stamps < end_s)])
+        longest = max(longest, float(np.max(np.diff(np.r_[start_s, inside, end_s]))))
+    return longest
+
+
 def markdown_table(runs: list[Tracking]) -> str:
     """RMS / max tracking error per mode, frequency and compensator."""
     head = ['mode'] + [f'{f:g} Hz {c}: RMS / max [%]' for f in REFERENCES
