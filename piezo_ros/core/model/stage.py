@@ -124,9 +124,10 @@ class PiezoStage:
 
     def apply(self, u: ArrayLike) -> None:
         """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
-        u = np.array(u, float)  # a copy: the caller's array stays the caller's
-        if u.shape != self.u.shape:
-            u = np.broadcast_to(u, self.u.shape).copy()
+        u = np.array(u, float, ndmin=1)  # a copy: the caller's array stays the caller's
+        if u.shape != self.u.shape:  # one for all (np.full: broadcast_to costs 3 us here)
+            u = np.full(self.u.shape, u[0]) if u.shape == (1,) else \
+                np.broadcast_to(u, self.u.shape).copy()
         self.z = self._hysteresis.update(self.z, u - self.u)
         self.u = u
 
