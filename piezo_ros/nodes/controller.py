@@ -71,6 +71,7 @@ class ControllerNode(Node):
         self.feedback_gaps = 0  # samples after an outage, where the loop took over anew
         self.commands_sent = 0
         self._pub = self.create_publisher(Float64MultiArray, names.VOLTAGE_COMMANDS, 10)
+        self._command = Float64MultiArray()
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self.create_subscription(JointState, names.JOINT_STATES, self._on_feedback,
                                  qos_profile_sensor_data)
@@ -127,7 +128,8 @@ class ControllerNode(Node):
             return
         self._period_s = gap_s
         u = self._servo.step(x, self._period_s)
-        self._pub.publish(Float64MultiArray(data=array('d', u.tobytes())))
+        self._command.data = array('d', u.tobytes())  # one message, refilled: publish copies
+        self._pub.publish(self._command)
         self.commands_sent += 1
 
     def _on_targets(self, msg: JointState) -> None:

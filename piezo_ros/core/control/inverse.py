@@ -80,7 +80,7 @@ class InverseHysteresis:
             ArithmeticError: If a root was not found to tolerance (never for valid input:
                 the bracket is guaranteed and bisection converges).
         """
-        y = np.broadcast_to(np.asarray(y, float), self.u.shape)
+        y = self._per_joint(y)
         if self._one is not None:  # one joint: the same steps on floats, 10x faster
             u, i = self._solve_one(float(y[0]))
             self.iterations = max(self.iterations, i)
@@ -142,9 +142,15 @@ class InverseHysteresis:
 
     def apply(self, u: np.ndarray) -> None:
         """Move the compensator's state with the voltages actually applied."""
-        u = np.broadcast_to(np.asarray(u, float), self.u.shape)
+        u = self._per_joint(u)
         self.z = self._model.update(self.z, u - self.u)
         self.u = u.copy()
+
+    def _per_joint(self, values) -> np.ndarray:
+        """values as one per joint (one for all is spread; broadcast_to costs 3 us, so only
+        then)."""
+        values = np.asarray(values, float)
+        return values if values.shape == self.u.shape else np.broadcast_to(values, self.u.shape)
 
     def step(self, y: np.ndarray) -> np.ndarray:
         """`solve` for y and `apply` the result: the inverse's own path."""

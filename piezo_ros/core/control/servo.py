@@ -97,8 +97,8 @@ class Servo:
         self.target = np.zeros(len(self.compensator))
         self.targets_clamped = 0  # steps at which a target was out of reach
         self.reading = np.zeros(len(self.compensator))
-        self._k = np.array([p.k for p in self.compensator])
-        self._f = np.array([p.f_ext for p in self.compensator])
+        # the quasi-static displacement is d u - z + f_ext / k
+        self._offset = np.array([p.f_ext / p.k for p in self.compensator])
 
     def engage(self, u: np.ndarray, x: np.ndarray) -> None:
         """Take over from voltages u at true positions x, without a jump: the compensator
@@ -120,15 +120,15 @@ class Servo:
         return u
 
     def _feedforward(self, target: np.ndarray) -> np.ndarray:
-        return np.clip(self.inverse.solve(target - self._f / self._k), self.voltage_min,
+        return np.clip(self.inverse.solve(target - self._offset), self.voltage_min,
                        self.voltage_max)
 
     def _reachable(self, target: np.ndarray) -> np.ndarray:
         """The target, clamped to the positions the voltage limits give from here."""
-        lo = self.inverse.output(self.voltage_min) + self._f / self._k
-        hi = self.inverse.output(self.voltage_max) + self._f / self._k
-        clamped = np.clip(target, lo, hi)
-        if not np.array_equal(clamped, target):
+        lo = self.inverse.output(self.voltage_min) + self._offset
+        hi = self.inverse.output(self.voltage_max) + self._offset
+        clamped = np.minimum(np.maximum(target, lo), hi)  # np.clip and array_equal: 3x slower
+        if (clamped != target).any():
             self.targets_clamped += 1
         return clamped
 
