@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from benchmarks.common import write_table
 from piezo_ros.cli.closed_loop import through_nodes
-from piezo_ros.core.analysis.closed_loop import MODES, REFERENCES, experiments
+from piezo_ros.core.analysis.closed_loop import MISMATCHED, MODES, REFERENCES, experiments
 from piezo_ros.core.model.params import StageParams
 
 
@@ -20,23 +20,30 @@ def main() -> None:
                          if (x.mode, x.frequency_hz, x.compensator) == (mode, f, c))
                 row.append(f'{r.rms_percent():.3g} / {r.max_percent():.3g}')
         rows.append(row + ['', '', '', ''])
-    twin = next(x for x in runs if (x.mode, x.frequency_hz, x.compensator) == (
-        MODES[-1], 1.0, 'nominal')).rms_percent()
     for host in ('servo', 'controller'):
-        r = through_nodes(host, 1.0, StageParams())
-        rows.append([MODES[-1], f'{host} over DDS, 1 kHz, wall time',
-                     f'{r["rms"]:.3g} / {r["max"]:.3g} ({r["rms"] / twin:.2f}x the twin)',
-                     '', '', '', f'{r["cpu"]:.2f}', f'{r.get("p50_ms", float("nan")):.3f}',
-                     f'{r.get("p99_ms", float("nan")):.3f}', f'{r["silent_ms"]:.0f}'])
+        cells, extra = [], []
+        for f in REFERENCES:
+            for name, comp in (('nominal', StageParams()), ('mismatched', MISMATCHED)):
+                twin = next(x for x in runs if (x.mode, x.frequency_hz, x.compensator) == (
+                    MODES[-1], f, name)).rms_percent()
+                r = through_nodes(host, f, comp)
+                cells.append(f'{r["rms"]:.3g} / {r["max"]:.3g} ({r["rms"] / twin:.2f}x the '
+                             'twin)')
+                extra.append((f'{r["cpu"]:.2f}', f'{r.get("p50_ms", float("nan")):.3f}',
+                              f'{r.get("p99_ms", float("nan")):.3f}', f'{r["silent_ms"]:.0f}'))
+        rows.append([MODES[-1], f'{host} over DDS, 1 kHz, wall time', *cells,
+                     *(' / '.join(column) for column in zip(*extra))])
     write_table('closed_loop', 'Closed-loop tracking of a 0 -> 60 µm triangle, RMS / max '
                 'error in % of the range',
                 ['mode', 'host', '1 Hz nominal', '1 Hz mismatched', '10 Hz nominal',
                  '10 Hz mismatched', 'CPU of the last process [cores]',
                  'feedback to command p50 [ms]', 'p99 [ms]', 'longest silence [ms]'],
                 rows,
-                'Offline: the core\'s stage at 1 kHz. Through the nodes: the reference sent at '
+                'Offline: the core\'s stage at 1 kHz. Through the nodes: each compensator at '
+                'each frequency, a run of its own (the last four columns: one value per run, '
+                'in the order of the columns before); the reference sent at '
                 '1 kHz by a process of its own (piezo_ros.cli.reference), the error from the '
-                'stamped joint_states from the first second to the last reference sent; the '
+                'stamped joint_states from the first period to the last reference sent; the '
                 'feedback taken raw on an EventsExecutor; latency from the source timestamp of '
                 'a joint_states sample '
                 'to that of the voltage_commands answering it; longest silence: the longest '
