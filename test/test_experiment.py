@@ -169,6 +169,22 @@ def test_report_of_a_killed_bag_says_to_recover_it(one_cycle_bag, tmp_path):
         <= 1e-12 * peak
 
 
+def test_the_kernels_repeats_of_the_parent_death_signal_are_taken_once():
+    """When a parent with threads dies, the kernel hands its children from thread to thread
+    and sends each handover's parent-death signal (one or two SIGTERMs here): counted as a
+    second request, the recorder gave up its backlog and its bag needed recovering (a CI
+    run). A second signal while the parent lives is a second request."""
+    import os
+    import signal
+
+    from piezo_ros.nodes.spin import repeated_parent_death
+    gone = os.getppid() + 1 if os.getppid() + 1 != os.getpid() else os.getppid() + 2
+    assert not repeated_parent_death([], gone)  # the first is taken
+    assert repeated_parent_death([signal.SIGTERM], gone)
+    assert not repeated_parent_death([signal.SIGTERM], os.getppid())  # the parent lives
+    assert not repeated_parent_death([signal.SIGTERM], None)  # not started by a tool
+
+
 @pytest.mark.parametrize('signum', ['SIGTERM', 'SIGKILL'])
 def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path, signum):
     """SIGTERM (as `kill` or a CI timeout sends) to piezo_experiment: it stops the three

@@ -100,18 +100,27 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
-def end_with_parent() -> None:
+def end_with_parent() -> int | None:
     """SIGTERM this process when the one named in PIEZO_PARENT_PID ends, if it is the parent
-    (cli/processes.py sets it): a SIGKILL of piezo_experiment then stops its nodes the
-    orderly way, and the recorder closes its bag, where they went on running on the domain.
-    Asked for here, in the child: the parent's hook for it (preexec_fn) is unsafe in a
-    process with threads, as rclpy's."""
+    (cli/processes.py sets it), and return that pid: a SIGKILL of piezo_experiment then stops
+    its nodes the orderly way, and the recorder closes its bag, where they went on running on
+    the domain. Asked for here, in the child: the parent's hook for it (preexec_fn) is unsafe
+    in a process with threads, as rclpy's. The kernel sends the signal again as each thread
+    of the parent ends (the child is handed from thread to thread): `run` takes it once."""
     parent = os.environ.pop(names.PARENT_PID_ENV, '')  # not for what this one starts
     if not parent.isdigit():
-        return
+        return None
     ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     if os.getppid() != int(parent):  # it ended before the request took hold
         os.kill(os.getpid(), signal.SIGTERM)
+    return int(parent)
+
+
+def repeated_parent_death(stop: list[int], parent: int | None) -> bool:
+    """Whether a signal is the kernel's repeat of the parent-death signal (see
+    `end_with_parent`): one came already and the parent is gone. Counted as a second
+    request, it made the recorder give up its backlog and leave a bag to recover."""
+    return bool(stop) and parent is not None and os.getppid() != parent
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
@@ -128,15 +137,18 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
     """
     stop: list[int] = []
     node: Node | None = None
+    parent: int | None = None
 
     def on_signal(signum: int, _frame) -> None:
+        if repeated_parent_death(stop, parent):
+            return
         stop.append(signum)
         if len(stop) > 1 and on_repeated_signal is not None and node is not None:
             on_repeated_signal(node)
 
     for sig in STOP_SIGNALS:
         signal.signal(sig, on_signal)
-    end_with_parent()
+    parent = end_with_parent()
     status = 0
     try:
         try:
