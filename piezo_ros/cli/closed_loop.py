@@ -89,7 +89,10 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
                     raise RuntimeError(f'the reference for the {host} loop did not start')
         reference.stdin.write('go\n')
         reference.stdin.flush()
-        t0 = int(reference.stdout.readline())
+        line = reference.stdout.readline()
+        if not line:
+            raise RuntimeError(f'the reference for the {host} loop did not start')
+        t0 = int(line)
         while node.get_clock().now().nanoseconds < t0:
             executor.spin_once(timeout_sec=0.01)
         cpu0 = cpu_seconds(measured.pid)
