@@ -84,20 +84,29 @@ def test_per_step_over_joints_equals_the_trace():
 @pytest.mark.parametrize('beta, gamma', [(0.0335, 0.0295), (0.03, 0.03), (0.02, -0.02),
                                          (0.0, 0.0), (0.05, 0.0)])
 def test_vector_hysteresis_equals_the_scalar_update(beta, gamma):
-    """Both the exp form and the series fallback (a decay rate of 0), across zero crossings."""
+    """Both the exp form and the series fallback (a decay rate of 0), across zero crossings;
+    the path at every sample: reversals at every step, long runs that cross zero inside
+    (found by bisection), holds."""
     rng = np.random.default_rng(11)
     du = rng.normal(0.0, 25.0, size=(200, 4))
+    du[40:90], du[90:150], du[150:160], du[170:180, 1] = 3.0, -4.0, 0.0, 0.0
     ad = np.array([3.4e-7, 1e-7, 5e-7, 0.0])
     model = BoucWen(ad, [beta] * 4, [gamma] * 4)
     z = np.array([0.0, -2e-6, 3e-6, 1e-6])
     want = z.copy()
+    rows = []
     for step in du:
         z = model.update(z, step)
         want = np.array([hysteresis_update(want[j], step[j], ad[j], beta, gamma)
                          for j in range(4)])
         np.testing.assert_allclose(z, want, rtol=1e-12, atol=1e-24)
-    path = model.path(np.cumsum(du, axis=0), np.zeros(4), np.array([0.0, -2e-6, 3e-6, 1e-6]))
-    np.testing.assert_allclose(path[-1], want, rtol=1e-12, atol=1e-24)
+        rows.append(want)
+    path = model.path(np.cumsum(du, axis=0) + 7.0, np.full(4, 7.0),
+                      np.array([0.0, -2e-6, 3e-6, 1e-6]))
+    np.testing.assert_allclose(path, rows, rtol=1e-11, atol=1e-20)
+    one = BoucWen(ad[1:2], [beta], [gamma]).path(np.cumsum(du[:, 1:2], axis=0) + 7.0, 7.0,
+                                                 -2e-6)
+    np.testing.assert_array_equal(one[:, 0], path[:, 1])  # alone as beside others
 
 
 def test_a_held_joint_keeps_its_state_exactly():

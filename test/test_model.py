@@ -9,6 +9,7 @@ from reference import reference_held, reference_hysteresis
 from waves import paper_triangle
 
 from piezo_ros.core import ParameterError, PiezoStage, StageParams, StageState, simulate
+from piezo_ros.core.model.discretize import zoh
 
 
 @pytest.mark.parametrize('amplitude', [80.0, 90.0, 100.0])
@@ -145,3 +146,28 @@ def test_closed_form_discretisation_equals_matrix_exponential(b, dt):
     for i, value in enumerate(zoh(m, b, k, dt)):
         scale = max(abs(z[i]) for z in typical)
         assert value == pytest.approx(want[i], rel=1e-9, abs=1e-11 * scale)
+
+
+@pytest.mark.parametrize('joints', [1, 3])
+def test_the_offline_linear_stage_is_the_exact_recurrence_to_round_off(joints):
+    """x and v over 2 s at 10 kHz against the same recurrence in long double, driven by the
+    trace's own z. x within 1e-14 of its peak: as close as stepping in double (2e-15; a
+    2nd-order filter per sample drifted to 3-5e-14). v's terms cancel to a peak 50x smaller
+    than theirs: stepping in double is 5e-14 off, so v is held to 2e-13."""
+    dt = 1e-4
+    params = [StageParams(k=3.0e5 - 4e4 * j, b=4378.67 + 800.0 * j) for j in range(joints)]
+    u = np.stack([paper_triangle(100.0 - 10.0 * j, dt, cycles=2) for j in range(joints)], 1)
+    res = simulate(u, dt, params)
+    for j, p in enumerate(params):
+        c = [np.longdouble(a) for a in zoh(p.m, p.b, p.k, dt)]
+        force = np.longdouble(p.k) * (np.longdouble(p.d) * u[:, j].astype(np.longdouble)
+                                      - res.hysteresis[:, j].astype(np.longdouble))
+        x = v = np.longdouble(0.0)
+        xs, vs = [], []
+        for f in force:
+            xs.append(x)
+            vs.append(v)
+            x, v = c[0] * x + c[1] * v + c[4] * f, c[2] * x + c[3] * v + c[5] * f
+        xs, vs = np.array(xs), np.array(vs)
+        assert np.max(np.abs(res.displacement[:, j] - xs)) <= 1e-14 * np.max(np.abs(xs))
+        assert np.max(np.abs(res.velocity[:, j] - vs)) <= 2e-13 * np.max(np.abs(vs))

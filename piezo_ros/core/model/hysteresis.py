@@ -17,7 +17,9 @@ from typing import Protocol
 
 import numpy as np
 
-PATH_BLOCK = 1 << 16  # elements of (samples x joints) worked on at once, to stay in cache
+from piezo_ros.core.model.trace import joint_major
+
+PATH_BLOCK = 1 << 15  # samples (of whole joints) worked on at once, to stay in cache
 SERIES_BELOW = 1e-5  # |c w| under which the series are exact to round-off (and denormal-safe)
 
 
@@ -159,56 +161,183 @@ class BoucWen:
                                        float(beta[i]), float(gamma[i]))
         return out
 
-    def select(self, joints: slice) -> BoucWen:
-        """The model of some of the joints."""
-        return BoucWen(self.alpha_d[joints], self._beta[joints], self._gamma[joints])
-
     def path(self, u: np.ndarray, u0: np.ndarray, state0: np.ndarray) -> np.ndarray:
-        """Run by run: within a run of increments of one sign the closed form composes, so z
-        at each sample follows from the run's start and the travel since; only the runs'
-        end values are found in sequence. Blocks of joints keep the work in cache."""
-        u = np.asarray(u, float)
-        n, joints = u.shape
-        u0 = np.broadcast_to(np.asarray(u0, float), (joints,))
-        z0 = np.broadcast_to(np.asarray(state0, float), (joints,))
-        out = np.empty((n, joints))
-        width = max(1, PATH_BLOCK // max(n, 1))
-        for j in range(0, joints, width):
-            cols = slice(j, j + width)
-            model = self if width >= joints else self.select(cols)
-            out[:, cols] = model._path(u[:, cols], u0[cols], z0[cols])
-        return out
-
-    def _path(self, u: np.ndarray, u0: np.ndarray, z0: np.ndarray) -> np.ndarray:
-        n, joints = u.shape
+        """Segment by segment: while the voltage keeps its direction (or is held), and z its
+        sign, z is one closed form of the voltage, z = z_a - D expm1(R (u - u_a)) + C (u - u_a)
+        (C for a decay rate of 0). Only the segments' start states are found in sequence, as
+        vectors over the joints; then every sample costs a few passes over memory."""
+        rows = joint_major(np.asarray(u, float))
+        joints, n = rows.shape
         if n == 0:
             return np.empty((0, joints))
-        du = np.diff(u, axis=0, prepend=u0.reshape(1, -1))
-        rows = np.arange(n)[:, None]
-        moves = du != 0.0
-        # the sign of the run each sample belongs to: the last nonzero increment's
-        last_move = np.maximum.accumulate(moves * rows, axis=0)
-        heading = np.sign(np.take_along_axis(du, last_move, axis=0))
-        starts = np.empty((n, joints), bool)
-        starts[0] = moves[0]
-        np.not_equal(heading[1:], heading[:-1], out=starts[1:])
-        step = np.abs(du)
-        travel = np.cumsum(step, axis=0)
-        run_start = np.maximum.accumulate(starts * rows, axis=0)
-        w = travel - np.take_along_axis(travel - step, run_start, axis=0)
-        # z at each run's start, run after run (vectors over the joints)
-        col, row = np.nonzero(starts.T)
-        rank = np.arange(col.size) - np.searchsorted(col, np.arange(joints))[col]
-        runs = int(rank.max()) + 1 if col.size else 0
-        ends = np.where(np.append(col[1:] == col[:-1], False), np.append(row[1:], n) - 1, n - 1)
-        increments = np.zeros((joints, max(runs, 1)))
-        increments[col, rank] = heading[row, col] * w[ends, col]
-        at_start = np.empty((joints, max(runs, 1)))
-        z = z0
-        for r in range(runs):
-            at_start[:, r] = z
-            z = self.update(z, increments[:, r])
-        z_run = np.broadcast_to(z0, (n, joints)).copy()
-        z_run[row, col] = at_start[col, rank]
-        z_run = np.take_along_axis(z_run, run_start, axis=0)  # rows before a move: z0
-        return self.update(z_run, heading * w)
+        u0 = np.broadcast_to(np.asarray(u0, float), (joints,))
+        z0 = np.broadcast_to(np.asarray(state0, float), (joints,))
+        flat = rows.reshape(-1)
+        start, heading = _segments(rows, u0)
+        joint = start // n
+        length = np.diff(start, append=flat.size)
+        u_before = np.where(start % n > 0, flat[start - 1], u0[joint])
+        z_start = self._start_states(joint, flat[start + length - 1] - u_before, z0)
+        table = _Segments(start, u_before, joint, heading, z_start, self)
+        table.split_at_zero(flat, length)
+        out = np.empty(flat.size)
+        width = max(1, PATH_BLOCK // n) * n
+        for lo in range(0, flat.size, width):
+            table.evaluate(flat, out, lo, min(lo + width, flat.size))
+        return out.reshape(joints, n).T
+
+    def _start_states(self, joint: np.ndarray, increment: np.ndarray,
+                      z0: np.ndarray) -> np.ndarray:
+        """z at the start of each segment (sorted by joint, then sample), from z0.
+
+        The exponentials of every segment, on either branch, are taken at once; what is left
+        in sequence adds and multiplies, on floats for one joint and on vectors for many,
+        rounded alike: a joint's numbers do not depend on the joints beside it."""
+        z_start = np.empty(joint.size)
+        if not self._fast:  # a decay rate of 0: the scalar forms, segment by segment
+            ad, beta, gamma = (np.broadcast_to(a, z0.shape)[joint].tolist() for a in (
+                self.alpha_d, self._beta, self._gamma))
+            z = z0.tolist()
+            for i, (j, du) in enumerate(zip(joint.tolist(), increment.tolist())):
+                z_start[i] = z[j]
+                z[j] = hysteresis_update(z[j], du, ad[i], beta[i], gamma[i])
+            return z_start
+        s, w = np.copysign(1.0, increment), np.abs(increment)  # w = 0 keeps z exactly
+        ct, ca, yt, ya = (np.broadcast_to(a, z0.shape) for a in (
+            self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away))
+        e_towards, e_away = np.expm1(-ct[joint] * w), np.expm1(-ca[joint] * w)
+        if z0.size == 1:
+            z, ct, ca, yt, ya = float(z0[0]), float(ct[0]), float(ca[0]), float(yt[0]), \
+                float(ya[0])
+            for i, (si, wi, et, ea) in enumerate(zip(s.tolist(), w.tolist(), e_towards.tolist(),
+                                                     e_away.tolist())):
+                z_start[i] = z
+                y = si * z
+                if y < 0.0:
+                    y_new = y - (yt - y) * et
+                    if y_new > 0.0:
+                        y_new = -ya * float(np.expm1(-ca * (wi - np.log1p(-y / yt) / ct)))
+                else:
+                    y_new = y - (ya - y) * ea
+                z = si * y_new
+            return z_start
+        first = np.searchsorted(joint, np.arange(z0.size))
+        count = np.diff(first, append=joint.size)
+        z = z0.copy()
+        for r in range(int(count.max())):
+            live = np.flatnonzero(count > r)
+            at = first[live] + r
+            z_start[at] = z[live]
+            y = s[at] * z[live]
+            towards = y < 0.0
+            y_new = y - (np.where(towards, yt[live], ya[live]) - y) * np.where(
+                towards, e_towards[at], e_away[at])
+            crossed = np.flatnonzero(towards & (y_new > 0.0))
+            if crossed.size:
+                k, i = live[crossed], at[crossed]
+                y_new[crossed] = -ya[k] * np.expm1(
+                    -ca[k] * (w[i] - np.log1p(-y[crossed] / yt[k]) / ct[k]))
+            z[live] = s[at] * y_new
+        return z_start
+
+
+def _segments(rows: np.ndarray, u0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where each segment starts (flat index into rows) and its direction (+1, -1, 0 held):
+    at each joint's first sample and wherever the sign of the increment changes."""
+    joints, n = rows.shape
+    flat = rows.reshape(-1)
+    width = max(1, PATH_BLOCK // n) * n
+    du, up, down = np.empty(width), np.empty(width, bool), np.empty(width, bool)
+    sign, new = np.empty(width, np.int8), np.empty(width, bool)
+    starts, headings = [], []
+    for lo in range(0, flat.size, width):
+        e = min(width, flat.size - lo)
+        np.subtract(flat[lo + 1:lo + e], flat[lo:lo + e - 1], out=du[1:e])
+        du[:e:n] = rows[lo // n:(lo + e) // n, 0] - u0[lo // n:(lo + e) // n]
+        np.greater(du[:e], 0.0, out=up[:e])
+        np.less(du[:e], 0.0, out=down[:e])
+        np.subtract(up[:e].view(np.int8), down[:e].view(np.int8), out=sign[:e])
+        np.not_equal(sign[1:e], sign[:e - 1], out=new[1:e])
+        new[:e:n] = True
+        at = np.flatnonzero(new[:e])
+        starts.append(at + lo)
+        headings.append(sign[at].astype(float))
+    return np.concatenate(starts), np.concatenate(headings)
+
+
+class _Segments:
+    """The closed form of each segment: z = z_a - D expm1(R (u - u_a)) + C (u - u_a)."""
+
+    def __init__(self, start: np.ndarray, u_a: np.ndarray, joint: np.ndarray,
+                 s: np.ndarray, z_a: np.ndarray, model: BoucWen) -> None:
+        self._model = model
+        self.start, self.u_a, self.z_a = start, u_a, z_a
+        self.joint, self.s = joint, s
+        self.towards = s * z_a < 0.0  # z moving towards zero
+        self._coefficients()
+
+    def _coefficients(self) -> None:
+        m, j, s = self._model, self.joint, self.s
+        c = np.where(self.towards, m._c_towards[j], m._c_away[j])
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            y_inf = m.alpha_d[j] / c
+        moving = s != 0.0
+        linear = moving & ~np.isfinite(y_inf)  # a decay rate of 0: dz/du = alpha d
+        relaxing = moving & ~linear
+        self.R = np.where(relaxing, -c * s, 0.0)
+        with np.errstate(invalid='ignore'):
+            self.D = np.where(relaxing, s * y_inf - self.z_a, 0.0)
+        self.C = np.where(linear, m.alpha_d[j], 0.0)
+
+    def split_at_zero(self, flat: np.ndarray, length: np.ndarray) -> None:
+        """Where z reaches zero inside a segment, start a new one there (z = 0, the other
+        rate), at the first sample past the crossing, found by bisection."""
+        m = self._model
+        j = self.joint
+        candidate = np.flatnonzero(self.towards & (m.alpha_d[j] > 0.0))
+        jc, s = j[candidate], self.s[candidate]
+        w_cross = _crossing(m._c_towards[jc], -s * self.z_a[candidate] / m.alpha_d[jc])
+        end = self.start[candidate] + length[candidate] - 1
+        crossed = s * (flat[end] - self.u_a[candidate]) >= w_cross
+        candidate, s, w_cross = candidate[crossed], s[crossed], w_cross[crossed]
+        first, u_a = self.start[candidate], self.u_a[candidate]
+        lo, hi = np.zeros(candidate.size, np.int64), length[candidate] - 1
+        while np.any(open_ := lo < hi):  # halves every interval: ends in log2(length) steps
+            mid = (lo + hi) // 2
+            before = open_ & (s * (flat[first + mid] - u_a) < w_cross)
+            lo = np.where(before, mid + 1, lo)
+            hi = np.where(open_ & ~before, mid, hi)
+        # the part after the crossing: from z = 0 at the crossing voltage, moving away
+        self.start = np.concatenate([self.start, first + lo])
+        self.u_a = np.concatenate([self.u_a, u_a + s * w_cross])
+        self.z_a = np.concatenate([self.z_a, np.zeros(candidate.size)])
+        self.joint = np.concatenate([self.joint, j[candidate]])
+        self.s = np.concatenate([self.s, s])
+        self.towards = np.concatenate([self.towards, np.zeros(candidate.size, bool)])
+        order = np.argsort(self.start, kind='stable')  # a part of no sample comes first
+        for name in ('start', 'u_a', 'z_a', 'joint', 's', 'towards'):
+            setattr(self, name, getattr(self, name)[order])
+        self._coefficients()
+        self.length = np.diff(self.start, append=flat.size)
+
+    def evaluate(self, flat: np.ndarray, out: np.ndarray, lo: int, hi: int) -> None:
+        """z of the samples lo:hi (whole joints) into out."""
+        a, b = np.searchsorted(self.start, (lo, hi))
+        n = self.length[a:b]
+        travel = flat[lo:hi] - np.repeat(self.u_a[a:b], n)
+        z = np.repeat(self.R[a:b], n)
+        z *= travel
+        np.expm1(z, out=z)
+        z *= np.repeat(self.D[a:b], n)
+        np.subtract(np.repeat(self.z_a[a:b], n), z, out=out[lo:hi])
+        if np.any(self.C[a:b]):
+            travel *= np.repeat(self.C[a:b], n)
+            out[lo:hi] += travel
+
+
+def _crossing(c: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """`crossing` elementwise: the travel log(1 + c q) / c to z = 0, q at c = 0."""
+    x = c * q
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return np.where(np.abs(x) < SERIES_BELOW, q * (1.0 - x / 2.0 + x * x / 3.0),
+                        np.log1p(x) / c)

@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 from piezo_ros.core.model.discretize import JointZoh, Zoh
 from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
 from piezo_ros.core.model.params import ParameterError, StageParams
-from piezo_ros.core.model.trace import linear_response
+from piezo_ros.core.model.trace import BLOCK, CHUNK, BlockResponse, joint_major
 
 Joints = StageParams | Sequence[StageParams]
 
@@ -160,13 +160,36 @@ class PiezoStage:
     def trace(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x, v, z at each sample of u (samples x joints), each sample held for dt, from the
         current state (which stays as it is)."""
-        z = self._hysteresis.path(u, self.u, self.z)
-        force = self._kd * u - self._k * self._hysteresis.output(z) + self._f
-        x, v = np.empty(u.shape), np.empty(u.shape)
-        for cols, c in self._zohs.by_group(self._dt):
-            x[:, cols], v[:, cols] = linear_response(force[:, cols], c, self.x[cols],
-                                                     self.v[cols])
-        return x, v, z
+        u_rows = joint_major(u)
+        joints, n = u_rows.shape
+        z = self._hysteresis.path(u_rows.T, self.u, self.z)
+        if n == 0:
+            return np.empty(u.shape), np.empty(u.shape), z
+        z_rows = joint_major(self._hysteresis.output(z))
+        padded = -(-n // BLOCK) * BLOCK  # the force past the end is 0, and moves nothing before
+        x, v = np.empty((joints, padded)), np.empty((joints, padded))
+        step = max(1, CHUNK // padded)
+        force = np.zeros((min(step, joints), padded))
+        for group, c in self._zohs.by_group(self._dt):
+            response = BlockResponse(c)
+            group = np.arange(joints)[group]
+            for i in range(0, group.size, step):
+                j = group[i:i + step]
+                if j[-1] - j[0] == j.size - 1:  # consecutive joints: no copies
+                    j = slice(j[0], j[-1] + 1)
+                f = force[:len(self._kd[j])]
+                np.multiply(u_rows[j], self._kd[j, None], out=f[:, :n])
+                f[:, :n] -= self._k[j, None] * z_rows[j]
+                if self._has_f:
+                    f[:, :n] += self._f[j, None]
+                if isinstance(j, slice):
+                    response(f, self.x[j], self.v[j], x[j], v[j])
+                else:
+                    xj, vj = np.empty(f.shape), np.empty(f.shape)
+                    response(f, self.x[j], self.v[j], xj, vj)
+                    x[j], v[j] = xj, vj
+        x, v = x[:, :n], v[:, :n]
+        return x.T, v.T, z
 
     def step(self, u: ArrayLike) -> np.ndarray:
         """Apply u, advance one step, and return the new displacements [m]."""
