@@ -122,9 +122,11 @@ class BoucWen:
         return state
 
     def update(self, state: np.ndarray, du: np.ndarray) -> np.ndarray:
+        if getattr(state, 'shape', None) == getattr(du, 'shape', None) == (1,):
+            # one joint: plain floats are 7x faster
+            return np.array([hysteresis_update(state.item(), du.item(),
+                                               *self._one)])
         state, du = np.asarray(state, float), np.asarray(du, float)
-        if state.shape == du.shape == (1,):  # one joint: plain floats are 7x faster
-            return np.array([hysteresis_update(float(state[0]), float(du[0]), *self._one)])
         if self._fast:
             return self._update_fast(state, du)
         return self._update_series(state, du)

@@ -145,9 +145,9 @@ class PiezoStage:
 
     def _advance(self, c: Zoh) -> None:
         if self._one:  # one joint: plain floats, 5x faster than numpy on 1-element arrays
-            x, v = float(self.x[0]), float(self.v[0])
-            f = self._kd1 * float(self.u[0]) - self._k1 * float(
-                self._hysteresis.output(self.z)[0]) + self._f1
+            x, v = self.x.item(), self.v.item()
+            f = self._kd1 * self.u.item() - self._k1 * self._hysteresis.output(
+                self.z).item() + self._f1
             self.x[0] = c.p00 * x + c.p01 * v + c.g0 * f
             self.v[0] = c.p10 * x + c.p11 * v + c.g1 * f
             return
