@@ -109,6 +109,25 @@ def test_vector_hysteresis_equals_the_scalar_update(beta, gamma):
     np.testing.assert_array_equal(one[:, 0], path[:, 1])  # alone as beside others
 
 
+def test_a_joint_s_path_does_not_depend_on_the_joints_beside_it():
+    """Alone, a triangle's few zero crossings of z are searched one by one; beside 39 other
+    joints, all at once by bisection: the same samples, the same numbers."""
+    p = StageParams()
+    u = np.concatenate([paper_triangle(100.0, 1e-4, cycles=2), 40.0 - paper_triangle(
+        70.0, 1e-4, f=2.0)])
+    alone = BoucWen([p.alpha * p.d], [p.beta], [p.gamma]).path(u.reshape(-1, 1), 5.0, -1e-6)
+    many = BoucWen([p.alpha * p.d] * 40, [p.beta] * 40, [p.gamma] * 40).path(
+        np.repeat(u.reshape(-1, 1), 40, axis=1), 5.0, -1e-6)
+    assert np.any(np.diff(np.sign(alone[:, 0])) != 0)
+    np.testing.assert_array_equal(many, np.repeat(alone, 40, axis=1))
+    z, before, want = -1e-6, 5.0, []
+    for value in u.tolist():
+        z = hysteresis_update(z, value - before, p.alpha * p.d, p.beta, p.gamma)
+        before = value
+        want.append(z)
+    np.testing.assert_allclose(alone[:, 0], want, rtol=0, atol=1e-12 * np.max(np.abs(want)))
+
+
 def test_a_held_joint_keeps_its_state_exactly():
     stage = PiezoStage(JOINTS)
     stage.apply([50.0, 60.0, 70.0])

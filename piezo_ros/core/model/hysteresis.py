@@ -21,6 +21,7 @@ from piezo_ros.core.model.trace import joint_major
 
 PATH_BLOCK = 1 << 15  # samples (of whole joints) worked on at once, to stay in cache
 SERIES_BELOW = 1e-5  # |c w| under which the series are exact to round-off (and denormal-safe)
+SEARCH_EACH_BELOW = 16  # zero crossings in a path found one by one; more by bisection at once
 
 
 def _relaxation(c: float, w: float) -> float:
@@ -293,25 +294,20 @@ class _Segments:
 
     def split_at_zero(self, flat: np.ndarray, length: np.ndarray) -> None:
         """Where z reaches zero inside a segment, start a new one there (z = 0, the other
-        rate), at the first sample past the crossing, found by bisection."""
+        rate), at the first sample at or past the crossing."""
         m = self._model
         j = self.joint
         candidate = np.flatnonzero(self.towards & (m.alpha_d[j] > 0.0))
         jc, s = j[candidate], self.s[candidate]
         w_cross = _crossing(m._c_towards[jc], -s * self.z_a[candidate] / m.alpha_d[jc])
-        end = self.start[candidate] + length[candidate] - 1
-        crossed = s * (flat[end] - self.u_a[candidate]) >= w_cross
-        candidate, s, w_cross = candidate[crossed], s[crossed], w_cross[crossed]
-        first, u_a = self.start[candidate], self.u_a[candidate]
-        lo, hi = np.zeros(candidate.size, np.int64), length[candidate] - 1
-        while np.any(open_ := lo < hi):  # halves every interval: ends in log2(length) steps
-            mid = (lo + hi) // 2
-            before = open_ & (s * (flat[first + mid] - u_a) < w_cross)
-            lo = np.where(before, mid + 1, lo)
-            hi = np.where(open_ & ~before, mid, hi)
+        at_zero = self.u_a[candidate] + s * w_cross  # the voltage at which z reaches zero
+        crossed = s * flat[self.start[candidate] + length[candidate] - 1] >= s * at_zero
+        candidate, s, at_zero = candidate[crossed], s[crossed], at_zero[crossed]
+        first = self.start[candidate] + _first_reaching(
+            flat, self.start[candidate], length[candidate], s, at_zero)
         # the part after the crossing: from z = 0 at the crossing voltage, moving away
-        self.start = np.concatenate([self.start, first + lo])
-        self.u_a = np.concatenate([self.u_a, u_a + s * w_cross])
+        self.start = np.concatenate([self.start, first])
+        self.u_a = np.concatenate([self.u_a, at_zero])
         self.z_a = np.concatenate([self.z_a, np.zeros(candidate.size)])
         self.joint = np.concatenate([self.joint, j[candidate]])
         self.s = np.concatenate([self.s, s])
@@ -335,6 +331,28 @@ class _Segments:
         if np.any(self.C[a:b]):
             travel *= np.repeat(self.C[a:b], n)
             out[lo:hi] += travel
+
+
+def _first_reaching(flat: np.ndarray, first: np.ndarray, length: np.ndarray, s: np.ndarray,
+                    voltage: np.ndarray) -> np.ndarray:
+    """In each segment (monotone in direction s), the first sample at or past voltage
+    (s u >= s voltage; the last sample is): one search each while they are few, else
+    bisection of all at once. Either way the same sample."""
+    if first.size <= SEARCH_EACH_BELOW:
+        out = np.empty(first.size, np.int64)
+        for i, (a, n, si, vi) in enumerate(zip(first.tolist(), length.tolist(), s.tolist(),
+                                               voltage.tolist())):
+            run = flat[a:a + n]
+            out[i] = np.searchsorted(run, vi, 'left') if si > 0.0 else \
+                n - np.searchsorted(run[::-1], vi, 'right')
+        return out
+    lo, hi = np.zeros(first.size, np.int64), length - 1
+    while np.any(open_ := lo < hi):  # halves every interval: ends in log2(length) steps
+        mid = (lo + hi) // 2
+        before = open_ & (s * flat[first + mid] < s * voltage)
+        lo = np.where(before, mid + 1, lo)
+        hi = np.where(open_ & ~before, mid, hi)
+    return lo
 
 
 def _crossing(c: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 from piezo_ros.core.model.discretize import JointZoh, Zoh
 from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
 from piezo_ros.core.model.params import ParameterError, StageParams
-from piezo_ros.core.model.trace import BLOCK, CHUNK, BlockResponse, joint_major
+from piezo_ros.core.model.trace import BLOCK, CHUNK, block_response, joint_major
 
 Joints = StageParams | Sequence[StageParams]
 
@@ -171,7 +171,7 @@ class PiezoStage:
         step = max(1, CHUNK // padded)
         force = np.zeros((min(step, joints), padded))
         for group, c in self._zohs.by_group(self._dt):
-            response = BlockResponse(c)
+            response = block_response(c)
             group = np.arange(joints)[group]
             for i in range(0, group.size, step):
                 j = group[i:i + step]

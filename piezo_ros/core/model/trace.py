@@ -2,6 +2,8 @@
 so the hysteresis runs along its segments and the linear stage block by block."""
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from piezo_ros.core.model.discretize import Zoh
@@ -22,6 +24,12 @@ def joint_major(u: np.ndarray) -> np.ndarray:
     return out
 
 
+@lru_cache(maxsize=64)
+def block_response(c: Zoh) -> BlockResponse:
+    """The BlockResponse of these coefficients, built once (traces repeat their step)."""
+    return BlockResponse(c)
+
+
 class BlockResponse:
     """x_k, v_k of s_{k+1} = Phi s_k + Gamma F_k for joint-major force sharing the
     coefficients c, BLOCK samples at a time.
@@ -34,17 +42,19 @@ class BlockResponse:
     """
 
     def __init__(self, c: Zoh) -> None:
-        phi = np.array([[c.p00, c.p01], [c.p10, c.p11]])
-        powers = [np.eye(2)]
+        power = [(1.0, 0.0, 0.0, 1.0)]  # Phi^i, on floats: 2x2 products cost more in numpy
         for _ in range(BLOCK):
-            powers.append(phi @ powers[-1])
-        impulse = np.array([p @ (c.g0, c.g1) for p in powers[:BLOCK]])  # (BLOCK, 2)
+            a, b, d, e = power[-1]
+            power.append((c.p00 * a + c.p01 * d, c.p00 * b + c.p01 * e,
+                          c.p10 * a + c.p11 * d, c.p10 * b + c.p11 * e))
+        powers = np.array(power).reshape(-1, 2, 2)
+        impulse = powers[:BLOCK] @ np.array([c.g0, c.g1])  # (BLOCK, 2)
         lag = np.arange(BLOCK)[None, :] - 1 - np.arange(BLOCK)[:, None]  # i - 1 - j at [j, i]
         # C order: BLAS takes them as they are
         self._of_force = np.ascontiguousarray(np.where(
             (lag >= 0)[None], impulse[np.maximum(lag, 0)].transpose(2, 0, 1), 0.0))  # [x|v, j, i]
         self._of_start = np.ascontiguousarray(
-            np.array(powers[:BLOCK]).transpose(1, 2, 0))  # [x|v, start x|v, i]
+            powers[:BLOCK].transpose(1, 2, 0))  # [x|v, start x|v, i]
         self._to_next = impulse[::-1].copy()  # forcing of a block, summed to its end state
         a = powers[BLOCK]
         # r_b = A r_(b-1) + E_b: transfer functions of E_x, E_v to x and to v
