@@ -123,10 +123,9 @@ class BoucWen:
         return state
 
     def update(self, state: np.ndarray, du: np.ndarray) -> np.ndarray:
-        if getattr(state, 'shape', None) == getattr(du, 'shape', None) == (1,):
+        if type(du) is type(state) is np.ndarray and du.shape == state.shape == (1,):
             # one joint: plain floats are 7x faster
-            return np.array([hysteresis_update(state.item(), du.item(),
-                                               *self._one)])
+            return np.array([hysteresis_update(state.item(), du.item(), *self._one)])
         state, du = np.asarray(state, float), np.asarray(du, float)
         if self._fast:
             return self._update_fast(state, du)

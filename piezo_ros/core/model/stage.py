@@ -194,7 +194,7 @@ class PiezoStage:
     def step(self, u: ArrayLike) -> np.ndarray:
         """Apply u, advance one step, and return the new displacements [m]."""
         self.apply(u)
-        self.advance()
+        self._advance(self._zoh)
         return self.x
 
 
