@@ -148,8 +148,26 @@ def test_a_malformed_or_missing_params_file_exits_with_one_line(tmp_path, module
 @pytest.mark.parametrize('args, reason', [(['--frequency-hz', '0'], 'frequency_hz must be > 0'),
                                           (['--amplitude', '1.0e+308'], 'amplitude must be'),
                                           (['--cycles', '0'], 'cycles must be >= 1'),
-                                          (['--rate-hz', '1e6'], 'rate_hz must be in')])
+                                          (['--rate-hz', '1e6'], 'rate_hz must be in'),
+                                          (['--amplitude', '200'], "the waveform spans [0, 200] "
+                                           "V, beyond the stage's voltage limits [-30, 150] V"),
+                                          (['--amplitude', '-40'], 'spans [-40, 0] V'),
+                                          (['--amplitude', '80', '--params-file', 'LIMITS'],
+                                           "beyond the stage's voltage limits [-10, 60] V"),
+                                          (['--params-file', 'BROKEN'], 'not a ROS parameter'),
+                                          (['--waveform-params', 'BROKEN'],
+                                           'not a piezo_waveform parameter file (ParserError'),
+                                          (['--waveform-params', 'HIGH'], 'spans [0, 200] V')])
 def test_piezo_experiment_refuses_bad_arguments_in_one_line(tmp_path, args, reason):
+    """Before any node starts; a waveform the amplifier would clip too (per-joint limits
+    from a parameter file, the narrowest counting)."""
+    (tmp_path / 'LIMITS').write_text('/**:\n  ros__parameters:\n    voltage_min: -10.0\n'
+                                     'piezo_stage:\n  ros__parameters:\n'
+                                     '    joint_names: [a, b]\n    voltage_max: [150.0, 60.0]\n')
+    (tmp_path / 'BROKEN').write_text('piezo_stage:\n  ros__parameters: [\n')
+    (tmp_path / 'HIGH').write_text('piezo_waveform:\n  ros__parameters:\n    shape: steps\n'
+                                   '    levels: [0.0, 200.0]\n    cycles: 1\n')
+    args = [str(tmp_path / a) if a in ('LIMITS', 'BROKEN', 'HIGH') else a for a in args]
     proc = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.experiment', *args, '--out',
                            str(tmp_path / 'x')], cwd=REPO, capture_output=True, text=True,
                           timeout=60)

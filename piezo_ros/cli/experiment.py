@@ -9,6 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
@@ -20,7 +21,8 @@ from std_srvs.srv import Trigger
 from piezo_ros.cli.processes import Terminated, child_env, raise_on_termination
 from piezo_ros.core import names
 from piezo_ros.core.analysis.experiment import TAIL_S
-from piezo_ros.core.model.params import ParameterError, validate_rate
+from piezo_ros.core.model.params import (VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
+                                         validate_rate)
 from piezo_ros.core.signals.waveforms import Waveform
 from piezo_ros.nodes.services import call_again_until
 from piezo_ros.nodes.waveform import DONE_QOS
@@ -188,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ParameterError(f'cycles must be >= 1, got {wave.cycles}')
         if args.params_file and not args.params_file.is_file():
             raise ParameterError(f'--params-file {args.params_file}: no such file')
+        _check_within_limits(wave, args.params_file)
     except ParameterError as exc:
         parser.error(str(exc))  # one line, exit status 2
     stage: list[str] = ['--params-file', str(args.params_file)] if args.params_file else []
@@ -211,6 +214,41 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _check_within_limits(wave: Waveform, params_file: Path | None) -> None:
+    """Refuse a waveform the stage's amplifier would clip: the recording would hold the
+    clipped voltages, not the experiment asked for.
+
+    Raises:
+        ParameterError: If the waveform leaves [voltage_min, voltage_max] of any joint, or
+            the parameter file is not one.
+    """
+    low, high = VOLTAGE_MIN_V, VOLTAGE_MAX_V
+    if params_file is not None:
+        import yaml
+
+        try:
+            nodes = yaml.safe_load(params_file.read_text())
+            values = {}
+            for key in ('/**', names.STAGE_NODE, f'/{names.STAGE_NODE}'):  # as ROS reads it
+                values.update(nodes.get(key, {}).get('ros__parameters', {}))
+            low = max(np.atleast_1d(values.get('voltage_min', low)).astype(float))
+            high = min(np.atleast_1d(values.get('voltage_max', high)).astype(float))
+        except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError) as exc:
+            raise ParameterError(f'--params-file {params_file}: not a ROS parameter file '
+                                 f'({_one_line(exc)})') from None
+    lowest, highest = wave.span_v
+    if lowest < low or highest > high:
+        raise ParameterError(
+            f'the waveform spans [{lowest:g}, {highest:g}] V, beyond the stage\'s voltage '
+            f'limits [{low:g}, {high:g}] V, which would clip it; set voltage_min and '
+            'voltage_max in --params-file')
+
+
+def _one_line(exc: Exception) -> str:
+    """The exception as one line (YAML's errors point at the text over several)."""
+    return f'{type(exc).__name__}: ' + ' '.join(str(exc).split())
+
+
 def _waveform_file(path: Path) -> Waveform:
     """The waveform a piezo_waveform --params-file describes (checked before any start).
 
@@ -223,7 +261,7 @@ def _waveform_file(path: Path) -> Waveform:
         values = yaml.safe_load(path.read_text())[names.WAVEFORM_NODE]['ros__parameters']
     except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
         raise ParameterError(f'--waveform-params {path}: not a piezo_waveform parameter '
-                             f'file ({type(exc).__name__}: {exc})') from None
+                             f'file ({_one_line(exc)})') from None
     return Waveform.from_parameters(values)
 
 

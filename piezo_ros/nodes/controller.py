@@ -15,7 +15,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from piezo_ros.core import names
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
-from piezo_ros.core.model.params import PHYSICAL, ParameterError, StageParams, joint_limits
+from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
+                                         StageParams, joint_limits)
 from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
 from piezo_ros.nodes.spin import run
 
@@ -27,8 +28,8 @@ PARAMETERS = (
     ('kd', _G.kd, describe('derivative gain [V s/m], on the measurement')),
     ('derivative_filter_s', _G.derivative_filter_s, describe('derivative filter [s]')),
     ('slew_v_per_s', SLEW_NONE_V_PER_S, describe('largest output change [V/s]; 1.0e12 = none')),
-    ('voltage_min', -30.0, describe('lowest voltage to command [V], as the stage\'s')),
-    ('voltage_max', 150.0, describe('highest voltage to command [V], as the stage\'s')),
+    ('voltage_min', VOLTAGE_MIN_V, describe('lowest voltage to command [V], as the stage\'s')),
+    ('voltage_max', VOLTAGE_MAX_V, describe('highest voltage to command [V], as the stage\'s')),
     ('stale_periods', 10, describe('feedback missing this many periods is stale')),
 ) + tuple((f'compensator_{n}', getattr(_D, n), describe(
     f'the controller\'s model of the stage, {n} (a number, or one per joint)'))

@@ -20,9 +20,9 @@ from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import (SLEW_NONE_V_PER_S, SensorModel, Servo,
                                           servo_settings)
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
-from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
-                                         StageParams, check_finite_model, joint_limits,
-                                         joint_params,
+from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, VOLTAGE_MAX_V,
+                                         VOLTAGE_MIN_V, ParameterError, StageParams,
+                                         check_finite_model, joint_limits, joint_params,
                                          validate_joint_names, validate_rate)
 from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.core.model.stage import PiezoStage
@@ -49,8 +49,8 @@ PARAMETERS = (
     ('beta', _DEFAULTS.beta, _dynamic('Bouc-Wen beta [1/V], >= |gamma|')),
     ('gamma', _DEFAULTS.gamma, _dynamic('Bouc-Wen gamma [1/V], |gamma| <= beta')),
     ('f_ext', _DEFAULTS.f_ext, _dynamic('external force on the stage [N]')),
-    ('voltage_min', -30.0, _dynamic('lowest voltage the amplifier applies [V]')),
-    ('voltage_max', 150.0, _dynamic('highest voltage the amplifier applies [V]')),
+    ('voltage_min', VOLTAGE_MIN_V, _dynamic('lowest voltage the amplifier applies [V]')),
+    ('voltage_max', VOLTAGE_MAX_V, _dynamic('highest voltage the amplifier applies [V]')),
 )
 _GAINS = PidGains()
 SERVO = (

@@ -9,7 +9,7 @@ import numpy as np
 
 from piezo_ros.core.control import Pid, PidGains, RoundedTriangle, feedforward
 from piezo_ros.core.control.servo import Servo
-from piezo_ros.core.model.params import StageParams
+from piezo_ros.core.model.params import VOLTAGE_MAX_V, VOLTAGE_MIN_V, StageParams
 from piezo_ros.core.model.stage import PiezoStage
 
 SPAN_M = 60e-6
@@ -73,10 +73,11 @@ def run(mode: str, frequency_hz: float, compensator: StageParams, dt_s: float = 
     if u is not None:
         for k in range(n):
             x[k] = stage.x[0]
-            stage.step(np.clip(u[k], -30.0, 150.0))
+            stage.step(np.clip(u[k], VOLTAGE_MIN_V, VOLTAGE_MAX_V))
         return x
     if mode.startswith('in-device servo'):
-        servo = Servo([compensator], gains, np.array([-30.0]), np.array([150.0]), dt_s)
+        servo = Servo([compensator], gains, np.array([VOLTAGE_MIN_V]), np.array([VOLTAGE_MAX_V]),
+                      dt_s)
         servo.engage(stage.u, stage.x)
         for k in range(n):
             x[k] = stage.x[0]
@@ -85,7 +86,7 @@ def run(mode: str, frequency_hz: float, compensator: StageParams, dt_s: float = 
         return x
     ff = (feedforward(ref.sample, t, dt_s, [compensator])[:, 0] if mode == 'feedforward + PID'
           else np.zeros(n))
-    pid = Pid(gains, np.array([-30.0]), np.array([150.0]))
+    pid = Pid(gains, np.array([VOLTAGE_MIN_V]), np.array([VOLTAGE_MAX_V]))
     for k in range(n):
         x[k] = stage.x[0]
         stage.step(pid.update(r[k], stage.x, dt_s, ff[k]))

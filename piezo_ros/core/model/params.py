@@ -7,6 +7,7 @@ from typing import Any
 
 RATE_HZ_MIN = 1.0
 RATE_HZ_MAX = 20000.0
+VOLTAGE_MIN_V, VOLTAGE_MAX_V = -30.0, 150.0  # the amplifier's range, unless set
 
 
 class ParameterError(ValueError):

@@ -117,6 +117,14 @@ class Waveform:
         return replace(self, **values)
 
     @property
+    def span_v(self) -> tuple[float, float]:
+        """The lowest and the highest voltage it drives [V]."""
+        if self.shape == 'steps':
+            return min(self.levels), max(self.levels)
+        ends = (self.offset, self.offset + self.amplitude)
+        return min(ends), max(ends)
+
+    @property
     def period_s(self) -> float:
         """Length of one cycle [s]."""
         if self.shape == 'chirp':
