@@ -65,6 +65,21 @@ def test_three_joints_equal_three_independent_references():
                                       simulate(u[:, j], 1e-3, p).displacement)
 
 
+def test_joints_sharing_their_mechanics_apart_equal_each_alone():
+    """The linear stage is worked per (m, b, k): here joints 0 and 2 share theirs, joint 1
+    between them not. To round-off: a matrix product sums in an order that follows its size."""
+    u = voltages(300)
+    joints = (JOINTS[0], JOINTS[1], StageParams(alpha=0.40))
+    res = simulate(u, 1e-3, joints)
+    for j, p in enumerate(joints):
+        alone = simulate(u[:, j], 1e-3, p)
+        np.testing.assert_array_equal(res.hysteresis[:, j], alone.hysteresis)
+        for got, want in ((res.displacement, alone.displacement),
+                          (res.velocity, alone.velocity)):
+            np.testing.assert_allclose(got[:, j], want, rtol=0,
+                                       atol=1e-14 * np.max(np.abs(want)))
+
+
 def test_per_step_over_joints_equals_the_trace():
     u = voltages(400)
     res = simulate(u, 1e-3, JOINTS)

@@ -175,9 +175,9 @@ class PiezoStage:
             group = np.arange(joints)[group]
             for i in range(0, group.size, step):
                 j = group[i:i + step]
+                f = force[:j.size]
                 if j[-1] - j[0] == j.size - 1:  # consecutive joints: no copies
                     j = slice(j[0], j[-1] + 1)
-                f = force[:len(self._kd[j])]
                 np.multiply(u_rows[j], self._kd[j, None], out=f[:, :n])
                 f[:, :n] -= self._k[j, None] * z_rows[j]
                 if self._has_f:

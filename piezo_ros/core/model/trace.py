@@ -36,9 +36,9 @@ class BlockResponse:
 
     Within a block, s_{b+i} = Phi^i s_b + sum_{j<i} Phi^(i-1-j) Gamma F_{b+j}: one matrix
     product for all blocks of all joints. Only the blocks' start states follow in sequence,
-    a 2nd-order filter of the forcing summed over each block. Closer to the exact sums than
-    filtering every sample (1.6e-15 of peak against 5e-14 over 2048 samples; tested), and
-    twice as fast.
+    a 2nd-order filter of the forcing summed over each block. x keeps within 2e-15 of its
+    peak of the exact sums over 20 000 samples, where filtering every sample drifts to
+    3-5e-14 (tested), and it takes half the time.
     """
 
     def __init__(self, c: Zoh) -> None:
