@@ -135,6 +135,9 @@ def test_a_joint_s_path_does_not_depend_on_the_joints_beside_it():
         np.repeat(u.reshape(-1, 1), 40, axis=1), 5.0, -1e-6)
     assert np.any(np.diff(np.sign(alone[:, 0])) != 0)
     np.testing.assert_array_equal(many, np.repeat(alone, 40, axis=1))
+    shared = BoucWen([p.alpha * p.d], [p.beta], [p.gamma]).path(  # one set for all columns
+        np.repeat(u.reshape(-1, 1), 40, axis=1), 5.0, -1e-6)
+    np.testing.assert_array_equal(shared, many)
     z, before, want = -1e-6, 5.0, []
     for value in u.tolist():
         z = hysteresis_update(z, value - before, p.alpha * p.d, p.beta, p.gamma)

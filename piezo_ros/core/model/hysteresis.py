@@ -180,8 +180,7 @@ class BoucWen:
         length = np.diff(start, append=flat.size)
         u_before = np.where(start % n > 0, flat[start - 1], u0[joint])
         z_start = self._start_states(joint, flat[start + length - 1] - u_before, z0)
-        table = _Segments(start, u_before, joint, heading, z_start, self)
-        table.split_at_zero(flat, length)
+        table = _Segments(self, joints, flat, start, length, u_before, heading, z_start)
         out = np.empty(flat.size)
         width = max(1, PATH_BLOCK // n) * n
         for lo in range(0, flat.size, width):
@@ -270,35 +269,38 @@ def _segments(rows: np.ndarray, u0: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 class _Segments:
     """The closed form of each segment: z = z_a - D expm1(R (u - u_a)) + C (u - u_a)."""
 
-    def __init__(self, start: np.ndarray, u_a: np.ndarray, joint: np.ndarray,
-                 s: np.ndarray, z_a: np.ndarray, model: BoucWen) -> None:
-        self._model = model
+    def __init__(self, model: BoucWen, joints: int, flat: np.ndarray, start: np.ndarray,
+                 length: np.ndarray, u_a: np.ndarray, s: np.ndarray, z_a: np.ndarray) -> None:
+        """The segments of flat (the joints' samples, joint-major) that begin at start, in
+        direction s, from z_a at the voltage u_a before their first sample."""
+        self._alpha_d, self._c_towards, self._c_away = (np.broadcast_to(a, (joints,)) for a in (
+            model.alpha_d, model._c_towards, model._c_away))
         self.start, self.u_a, self.z_a = start, u_a, z_a
-        self.joint, self.s = joint, s
+        self.joint, self.s = start // (flat.size // joints), s
         self.towards = s * z_a < 0.0  # z moving towards zero
+        self._split_at_zero(flat, length)
         self._coefficients()
 
     def _coefficients(self) -> None:
-        m, j, s = self._model, self.joint, self.s
-        c = np.where(self.towards, m._c_towards[j], m._c_away[j])
+        j, s = self.joint, self.s
+        c = np.where(self.towards, self._c_towards[j], self._c_away[j])
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-            y_inf = m.alpha_d[j] / c
+            y_inf = self._alpha_d[j] / c
         moving = s != 0.0
         linear = moving & ~np.isfinite(y_inf)  # a decay rate of 0: dz/du = alpha d
         relaxing = moving & ~linear
         self.R = np.where(relaxing, -c * s, 0.0)
         with np.errstate(invalid='ignore'):
             self.D = np.where(relaxing, s * y_inf - self.z_a, 0.0)
-        self.C = np.where(linear, m.alpha_d[j], 0.0)
+        self.C = np.where(linear, self._alpha_d[j], 0.0)
 
-    def split_at_zero(self, flat: np.ndarray, length: np.ndarray) -> None:
+    def _split_at_zero(self, flat: np.ndarray, length: np.ndarray) -> None:
         """Where z reaches zero inside a segment, start a new one there (z = 0, the other
         rate), at the first sample at or past the crossing."""
-        m = self._model
         j = self.joint
-        candidate = np.flatnonzero(self.towards & (m.alpha_d[j] > 0.0))
+        candidate = np.flatnonzero(self.towards & (self._alpha_d[j] > 0.0))
         jc, s = j[candidate], self.s[candidate]
-        w_cross = _crossing(m._c_towards[jc], -s * self.z_a[candidate] / m.alpha_d[jc])
+        w_cross = _crossing(self._c_towards[jc], -s * self.z_a[candidate] / self._alpha_d[jc])
         at_zero = self.u_a[candidate] + s * w_cross  # the voltage at which z reaches zero
         crossed = s * flat[self.start[candidate] + length[candidate] - 1] >= s * at_zero
         candidate, s, at_zero = candidate[crossed], s[crossed], at_zero[crossed]
@@ -314,7 +316,6 @@ class _Segments:
         order = np.argsort(self.start, kind='stable')  # a part of no sample comes first
         for name in ('start', 'u_a', 'z_a', 'joint', 's', 'towards'):
             setattr(self, name, getattr(self, name)[order])
-        self._coefficients()
         self.length = np.diff(self.start, append=flat.size)
 
     def evaluate(self, flat: np.ndarray, out: np.ndarray, lo: int, hi: int) -> None:
