@@ -80,6 +80,19 @@ def test_joints_sharing_their_mechanics_apart_equal_each_alone():
                                        atol=1e-14 * np.max(np.abs(want)))
 
 
+def test_one_voltage_column_drives_every_joint_alike():
+    """(samples,) against three joints: each as if driven alone by the same samples."""
+    u = voltages(300)[:, 1]
+    res = simulate(u, 1e-3, JOINTS)
+    assert res.displacement.shape == res.voltage.shape == (300, 3)
+    for j, p in enumerate(JOINTS):
+        alone = simulate(u, 1e-3, p)
+        np.testing.assert_array_equal(res.voltage[:, j], u)
+        np.testing.assert_array_equal(res.hysteresis[:, j], alone.hysteresis)
+        np.testing.assert_allclose(res.displacement[:, j], alone.displacement, rtol=0,
+                                   atol=1e-14 * np.max(np.abs(alone.displacement)))
+
+
 def test_per_step_over_joints_equals_the_trace():
     u = voltages(400)
     res = simulate(u, 1e-3, JOINTS)
