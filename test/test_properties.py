@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import graph
 
-from piezo_ros.core import PiezoStage, StageParams, simulate
+from piezo_ros.core import BoucWen, PiezoStage, StageParams, hysteresis_update, simulate
 from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.nodes.stage import PiezoStageNode
 
@@ -39,6 +39,23 @@ def test_bounded_and_finite_for_any_valid_parameters_and_path(p, path, dt):
     assert np.all(np.abs(res.hysteresis) <= bound * (1 + 1e-9) + 1e-30)
     for array in (res.displacement, res.velocity, res.hysteresis):
         assert np.all(np.isfinite(array))
+
+
+@settings(max_examples=150, deadline=None)
+@given(valid_params(), st.lists(st.sampled_from([-40.0, 0.0, 15.0, 15.0, 80.0, 150.0]) | st.floats(
+    -200.0, 200.0), min_size=1, max_size=200), st.floats(-200.0, 200.0))
+def test_the_trace_s_hysteresis_is_the_scalar_update_step_by_step(p, path, u0):
+    """Segments, zero crossings inside them and holds (repeated values), from any start: the
+    whole-trace path against the per-increment closed form."""
+    z0 = -0.5 * p.hysteresis_bound if np.isfinite(p.hysteresis_bound) else 0.0
+    got = BoucWen([p.alpha * p.d], [p.beta], [p.gamma]).path(
+        np.array(path).reshape(-1, 1), u0, z0)[:, 0]
+    z, before, want = z0, u0, []
+    for value in path:
+        z = hysteresis_update(z, value - before, p.alpha * p.d, p.beta, p.gamma)
+        before = value
+        want.append(z)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * max(np.max(np.abs(want)), 1e-30))
 
 
 PHYSICAL = ['m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext']

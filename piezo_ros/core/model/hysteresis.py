@@ -300,7 +300,8 @@ class _Segments:
         j = self.joint
         candidate = np.flatnonzero(self.towards & (self._alpha_d[j] > 0.0))
         jc, s = j[candidate], self.s[candidate]
-        w_cross = _crossing(self._c_towards[jc], -s * self.z_a[candidate] / self._alpha_d[jc])
+        with np.errstate(over='ignore'):  # a tiny alpha d: no crossing within reach (inf)
+            w_cross = _crossing(self._c_towards[jc], -s * self.z_a[candidate] / self._alpha_d[jc])
         at_zero = self.u_a[candidate] + s * w_cross  # the voltage at which z reaches zero
         crossed = s * flat[self.start[candidate] + length[candidate] - 1] >= s * at_zero
         candidate, s, at_zero = candidate[crossed], s[crossed], at_zero[crossed]
