@@ -180,7 +180,7 @@ class BoucWen:
         length = np.diff(start, append=flat.size)
         u_before = np.where(start % n > 0, flat[start - 1], u0[joint])
         z_start = self._start_states(joint, flat[start + length - 1] - u_before, z0)
-        table = _Segments(self, joints, flat, start, length, u_before, heading, z_start)
+        table = _Segments(self, joint, flat, start, length, u_before, heading, z_start)
         out = np.empty(flat.size)
         width = max(1, PATH_BLOCK // n) * n
         for lo in range(0, flat.size, width):
@@ -269,14 +269,15 @@ def _segments(rows: np.ndarray, u0: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 class _Segments:
     """The closed form of each segment: z = z_a - D expm1(R (u - u_a)) + C (u - u_a)."""
 
-    def __init__(self, model: BoucWen, joints: int, flat: np.ndarray, start: np.ndarray,
+    def __init__(self, model: BoucWen, joint: np.ndarray, flat: np.ndarray, start: np.ndarray,
                  length: np.ndarray, u_a: np.ndarray, s: np.ndarray, z_a: np.ndarray) -> None:
-        """The segments of flat (the joints' samples, joint-major) that begin at start, in
-        direction s, from z_a at the voltage u_a before their first sample."""
+        """The segments of flat (the joints' samples, joint-major) that begin at start, of
+        joint, in direction s, from z_a at the voltage u_a before their first sample."""
+        joints = int(joint[-1]) + 1  # every joint's first sample starts a segment
         self._alpha_d, self._c_towards, self._c_away = (np.broadcast_to(a, (joints,)) for a in (
             model.alpha_d, model._c_towards, model._c_away))
         self.start, self.u_a, self.z_a = start, u_a, z_a
-        self.joint, self.s = start // (flat.size // joints), s
+        self.joint, self.s = joint, s
         self.towards = s * z_a < 0.0  # z moving towards zero
         self._split_at_zero(flat, length)
         self._coefficients()
