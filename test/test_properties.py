@@ -42,6 +42,10 @@ def test_bounded_and_finite_for_any_valid_parameters_and_path(p, path, dt):
 
 
 @settings(max_examples=150, deadline=None)
+@example(StageParams(m=1.0, b=0.0, k=1.0, d=5.055578474028388e-06, alpha=1.0,
+                     beta=2.2250738585e-313, gamma=2.2250738585e-313), [15.0], 0.0)  # c q = 0 inf
+@example(StageParams(m=1.0, b=0.0, k=1.0, d=9.17686588718921e-05, alpha=1e-09,
+                     beta=0.5024023409752528, gamma=-0.5024023409752527), [0.0], -14.0)
 @given(valid_params(), st.lists(st.sampled_from([-40.0, 0.0, 15.0, 15.0, 80.0, 150.0]) | st.floats(
     -200.0, 200.0), min_size=1, max_size=200), st.floats(-200.0, 200.0))
 def test_the_trace_s_hysteresis_is_the_scalar_update_step_by_step(p, path, u0):
@@ -55,7 +59,11 @@ def test_the_trace_s_hysteresis_is_the_scalar_update_step_by_step(p, path, u0):
         z = hysteresis_update(z, value - before, p.alpha * p.d, p.beta, p.gamma)
         before = value
         want.append(z)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * max(np.max(np.abs(want)), 1e-30))
+    # to round-off of the largest z on the way, the start included: a segment relaxing from
+    # z0 far beyond its asymptote (alpha = 1e-9 with beta + gamma = 1e-16: z0 = -413 m, z
+    # -3.2e-4 m 14 V on) keeps about 1e-16 of z0
+    peak = max(np.max(np.abs(want)), abs(z0), 1e-30)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * peak)
 
 
 PHYSICAL = ['m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext']

@@ -34,6 +34,8 @@ def _relaxation(c: float, w: float) -> float:
 
 def crossing(c: float, q: float) -> float:
     """Voltage travel log(1 + c q) / c at which z reaches zero from -q alpha d (q at c = 0)."""
+    if c == 0.0:  # also for q = inf (an absurd z), where c q is NaN
+        return q
     x = c * q
     if abs(x) < SERIES_BELOW:
         return q * (1.0 - x / 2.0 + x * x / 3.0)
@@ -359,7 +361,8 @@ def _first_reaching(flat: np.ndarray, first: np.ndarray, length: np.ndarray, s: 
 
 def _crossing(c: np.ndarray, q: np.ndarray) -> np.ndarray:
     """`crossing` elementwise: the travel log(1 + c q) / c to z = 0, q at c = 0."""
-    x = c * q
     with np.errstate(divide='ignore', invalid='ignore'):
-        return np.where(np.abs(x) < SERIES_BELOW, q * (1.0 - x / 2.0 + x * x / 3.0),
-                        np.log1p(x) / c)
+        x = c * q  # NaN for c = 0 and q = inf: q is the answer there
+        return np.where(c == 0.0, q, np.where(np.abs(x) < SERIES_BELOW,
+                                              q * (1.0 - x / 2.0 + x * x / 3.0),
+                                              np.log1p(x) / c))
