@@ -96,8 +96,16 @@ class PiezoStage:
     def set_state(self, state: StageState) -> None:
         """Replace the state (for example to restore a checkpoint)."""
         n = self.joints
-        self.x, self.v, self.z, self.u = (
-            np.broadcast_to(np.asarray(getattr(state, f), float), (n,)).copy() for f in 'xvzu')
+        x, v, z, u = (np.broadcast_to(np.asarray(getattr(state, f), float), (n,))
+                      for f in 'xvzu')
+        self._set_xv(np.stack([x, v]))
+        self.z, self.u = z.copy(), u.copy()
+
+    def _set_xv(self, s: np.ndarray) -> None:
+        """[x, v] as the rows of one array, so that a step of shared mechanics is one
+        matrix product (a numpy call costs more than the arithmetic of 1000 joints)."""
+        self._s = s
+        self.x, self.v = s
 
     def reset(self) -> None:
         """Return to rest: x = v = 0, u = 0 and the hysteresis's rest state on every joint."""
@@ -121,6 +129,7 @@ class PiezoStage:
             self._hysteresis = BoucWen(alpha * d, beta, gamma)
         self._dt = self._dt if dt is None else _check_dt(dt)
         self._zoh = self._zohs.at(self._dt)
+        self._zoh_matrices = _matrices(self._zoh)
 
     def apply(self, u: ArrayLike) -> None:
         """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
@@ -151,11 +160,18 @@ class PiezoStage:
             self.x[0] = c.p00 * x + c.p01 * v + c.g0 * f
             self.v[0] = c.p10 * x + c.p11 * v + c.g1 * f
             return
-        f = self._kd * self.u - self._k * self._hysteresis.output(self.z)
+        f = self._kd * self.u
+        f -= self._k * self._hysteresis.output(self.z)
         if self._has_f:
             f += self._f
-        self.x, self.v = (c.p00 * self.x + c.p01 * self.v + c.g0 * f,
-                          c.p10 * self.x + c.p11 * self.v + c.g1 * f)
+        if not isinstance(c.p00, float):  # coefficients per joint
+            self._set_xv(np.stack([c.p00 * self.x + c.p01 * self.v + c.g0 * f,
+                                   c.p10 * self.x + c.p11 * self.v + c.g1 * f]))
+            return
+        phi, gamma = self._zoh_matrices if c is self._zoh else _matrices(c)
+        s = phi @ self._s
+        s += gamma * f
+        self._set_xv(s)
 
     def trace(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x, v, z at each sample of u (samples x joints), each sample held for dt, from the
@@ -250,6 +266,13 @@ def simulate(voltage: ArrayLike, dt: float, params: Joints | None = None,
     shape = u_arr.shape if n == 1 and u_arr.ndim == 1 else u2.shape
     return SimulationResult(np.arange(u2.shape[0]) * dt, np.array(u2).reshape(shape),
                             x.reshape(shape), v.reshape(shape), z.reshape(shape))
+
+
+def _matrices(c: Zoh) -> tuple[np.ndarray, np.ndarray] | None:
+    """Phi and Gamma (a column) of coefficients shared by all joints; else None."""
+    if not isinstance(c.p00, float):
+        return None
+    return np.array([[c.p00, c.p01], [c.p10, c.p11]]), np.array([[c.g0], [c.g1]])
 
 
 def _check_dt(dt: float) -> float:
