@@ -69,6 +69,13 @@ def test_one_joint_solves_as_the_vectorised_inverse_does(p, volts):
     other = p.with_values(alpha=p.alpha * 0.5)  # a second, different joint
     many = InverseHysteresis([p, other]).path(np.c_[target, target])[:, 0]
     assert np.max(np.abs(one - many)) <= 1e-12 * (1.0 + np.max(np.abs(one)))
+    # and the output the servo's reach is taken from, from the state the path left
+    single, pair = InverseHysteresis([p]), InverseHysteresis([p, other])
+    single.path(target)
+    pair.path(np.c_[target, target])
+    for volt in (-30.0, volts[-1] + 1.0, 150.0):
+        assert single.output(np.array([volt]))[0] == pytest.approx(
+            pair.output(np.array([volt, volt]))[0], rel=1e-12, abs=1e-12 * p.d)
 
 
 def test_a_compensator_that_breaks_monotonicity_is_refused():
@@ -140,6 +147,49 @@ def test_anti_windup_recovers_quickly_from_a_target_out_of_reach():
             assert pid.saturated[0] and abs(pid.integral[0]) <= 180.0
     back = np.flatnonzero(np.abs(np.array(x[1000:]) - 30e-6) <= 0.01 * 30e-6)
     assert back.size and back[0] < 100  # ms; ln(100 µm / 0.3 µm) * 14 ms = 81 ms
+
+
+def _scalar_pid(g: PidGains, low: float, high: float, steps) -> list[float]:
+    """The PID as its docstring states it, on floats, one joint."""
+    integral = derivative = u_last = 0.0
+    last, out = None, []
+    for target, y, dt, ff in steps:
+        e = target - y
+        if last is not None and g.kd:
+            derivative += dt / (g.derivative_filter_s + dt) * (g.kd * -(y - last) / dt
+                                                               - derivative)
+        last = y
+        candidate = integral + g.ki * e * dt
+        raw = ff + g.kp * e + candidate + derivative
+        u = min(max(raw, low), high)
+        if math.isfinite(g.slew_v_per_s):
+            u = min(max(u, u_last - g.slew_v_per_s * dt), u_last + g.slew_v_per_s * dt)
+        if not ((u < raw and e > 0.0) or (u > raw and e < 0.0)):  # conditional integration
+            integral = candidate
+        u_last = u
+        out.append(u)
+    return out
+
+
+@pytest.mark.parametrize('gains', [PidGains(kp=2e6, ki=3e8, kd=40.0, derivative_filter_s=3e-3,
+                                            slew_v_per_s=2e4),
+                                   PidGains(kp=5e6, ki=1e8)])
+def test_the_pid_is_its_stated_law_step_by_step(gains):
+    """Two joints with their own limits, targets in and out of reach on both sides, a
+    feedforward and uneven periods, against the law on floats."""
+    rng = np.random.default_rng(7)
+    n = 600
+    target = np.repeat(rng.uniform(-80e-6, 160e-6, (n // 40, 2)), 40, axis=0)
+    y = np.cumsum(rng.normal(0.0, 2e-6, (n, 2)), axis=0)
+    dt = rng.uniform(0.5e-3, 2e-3, n)
+    ff = rng.uniform(-10.0, 10.0, (n, 2))
+    low, high = np.array([-30.0, -20.0]), np.array([150.0, 100.0])
+    pid = Pid(gains, low, high)
+    got = np.array([pid.update(target[k], y[k], dt[k], ff[k]) for k in range(n)])
+    for j in range(2):
+        want = _scalar_pid(gains, low[j], high[j], zip(target[:, j], y[:, j], dt, ff[:, j]))
+        np.testing.assert_allclose(got[:, j], want, rtol=1e-12, atol=1e-12)
+    assert np.any(got == low) and np.any(got == high)  # both limits were in play
 
 
 def test_switching_to_the_pid_is_bumpless():

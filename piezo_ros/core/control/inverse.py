@@ -71,6 +71,12 @@ class InverseHysteresis:
 
     def output(self, u: np.ndarray) -> np.ndarray:
         """d u - z(u) if the voltage went from the current one to u."""
+        u = np.asarray(u, float)
+        if self._one is not None and u.size == 1:  # one joint: floats, as in solve
+            d, ad, beta, gamma, _ = self._one
+            v = u.item()
+            return np.array([d * v - hysteresis_update(self.z.item(), v - self.u.item(), ad,
+                                                       beta, gamma)])
         return self._d * u - self._model.update(self.z, u - self.u)
 
     def solve(self, y: np.ndarray) -> np.ndarray:

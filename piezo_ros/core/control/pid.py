@@ -73,7 +73,8 @@ class Pid:
 
     def update(self, target: np.ndarray, measurement: np.ndarray, dt_s: float,
                feedforward: np.ndarray | float = 0.0) -> np.ndarray:
-        """The voltages for the next period."""
+        """The voltages for the next period (few numpy calls: on one joint, each costs more
+        than its arithmetic)."""
         g = self.gains
         error = np.asarray(target, float) - measurement
         if self._last_measurement is not None and g.kd:
@@ -82,13 +83,20 @@ class Pid:
             self._derivative += alpha * (g.kd * rate - self._derivative)
         self._last_measurement = np.array(measurement, float)
         candidate = self.integral + g.ki * error * dt_s
-        raw = feedforward + g.kp * error + candidate + self._derivative
-        u = np.clip(raw, self.voltage_min, self.voltage_max)
+        raw = g.kp * error
+        raw += feedforward
+        raw += candidate
+        if g.kd:
+            raw += self._derivative
+        # np.clip costs 3x np.minimum of np.maximum
+        u = np.minimum(np.maximum(raw, self.voltage_min), self.voltage_max)
         if math.isfinite(g.slew_v_per_s):
             step = g.slew_v_per_s * dt_s
-            u = np.clip(u, self.u - step, self.u + step)
-        # integrate only where the output is free to follow, or the error pulls it back
-        held = ((u < raw) & (error > 0.0)) | ((u > raw) & (error < 0.0))
+            u = np.minimum(np.maximum(u, self.u - step), self.u + step)
+        # integrate only where the output is free to follow, or the error pulls it back:
+        # held where a limit cut the output on the side the error pushes it (a product
+        # that underflows to 0 integrates less than 1e-290 V)
+        held = (raw - u) * error > 0.0
         self.integral = np.where(held, self.integral, candidate)
         self.saturated = u != raw
         self.u = u

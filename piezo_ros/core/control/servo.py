@@ -120,13 +120,15 @@ class Servo:
         return u
 
     def _feedforward(self, target: np.ndarray) -> np.ndarray:
-        return np.clip(self.inverse.solve(target - self._offset), self.voltage_min,
-                       self.voltage_max)
+        return np.minimum(np.maximum(self.inverse.solve(target - self._offset),
+                                     self.voltage_min), self.voltage_max)
 
     def _reachable(self, target: np.ndarray) -> np.ndarray:
         """The target, clamped to the positions the voltage limits give from here."""
-        lo = self.inverse.output(self.voltage_min) + self._offset
-        hi = self.inverse.output(self.voltage_max) + self._offset
+        lo = self.inverse.output(self.voltage_min)
+        lo += self._offset
+        hi = self.inverse.output(self.voltage_max)
+        hi += self._offset
         clamped = np.minimum(np.maximum(target, lo), hi)  # np.clip and array_equal: 3x slower
         if (clamped != target).any():
             self.targets_clamped += 1
