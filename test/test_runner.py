@@ -93,3 +93,35 @@ def test_rate_change_keeps_physical_time_and_command_instants():
     reference.advance_by(9.95e-3)
     assert runner.stage.dt == 0.25e-3
     assert runner.stage.x == pytest.approx(reference.x, rel=1e-12)
+
+
+def test_servo_targets_off_the_grid_are_sampled_at_the_next_step():
+    """Targets stamped between steps (and one on a step: after its sample) in servo mode,
+    ticks jittered and caught up late, against the servo stepped by hand on the grid."""
+    from piezo_ros.core.control import PidGains
+    from piezo_ros.core.control.servo import Servo
+
+    def servo() -> Servo:
+        return Servo([PiezoStage().params[0]], PidGains(), np.array([-30.0]),
+                     np.array([150.0]), 1e-3)
+
+    targets = {3.4: 20e-6, 41.0: 30e-6, 41.9: 32e-6, 77.2: 12e-6, 77.6: 14e-6}  # ms -> m
+    runner = make()
+    runner.engage(servo())
+    waiting = [(T0 + round(at * 1e6), position) for at, position in targets.items()]
+    for tick_ms in [1.3, 2.2, 9.9, 10.1, 41.05, 41.5, 60.0, 77.3, 78.4, 79.0, 120.0]:
+        now = T0 + round(tick_ms * 1e6)
+        while waiting and waiting[0][0] <= now:  # received before this tick
+            stamp, position = waiting.pop(0)
+            runner.target(stamp, np.array([position]))
+        runner.advance_to(now)
+    stage, twin = PiezoStage(dt=1e-3), servo()
+    twin.engage(stage.u, stage.x)
+    for k in range(1, 121):  # the control at step k sees the targets stamped before it
+        stage.advance()
+        seen = [position for at, position in targets.items() if at < k]
+        if seen:
+            twin.target[:] = seen[-1]
+        stage.apply(twin.step(stage.x))
+    np.testing.assert_allclose(runner.stage.x, stage.x, rtol=1e-12)
+    assert runner.stage.u == pytest.approx(stage.u, rel=1e-12)

@@ -189,6 +189,8 @@ class StageRunner:
         a sample is never ambiguous, whether the command came before the tick or after)."""
         while self._pending and self._pending[0][0] < t_ns:
             at_ns, kind, values, joints = self._pending.popleft()
+            if kind == TARGET:  # sampled at the servo's next step: no partial step to it
+                at_ns -= (at_ns - self._origin_ns) % self._period_ns
             self._move_to(at_ns)
             self._do(kind, values, joints)
         self._move_to(t_ns)
