@@ -126,6 +126,47 @@ def test_after_an_outage_the_loop_takes_over_without_a_kick():
     assert ctl.feedback_gaps == 1 and len(after) == 19  # the first sample takes over
 
 
+def test_bad_feedback_is_refused_and_the_loop_goes_on():
+    """joint_states samples the loop cannot use, from another publisher between the stage's:
+    a NaN position, a position missing, bytes that are no JointState. Each is counted and
+    dropped; before, the NaN went into the integrator (every command after it NaN) and a
+    missing position raised in the callback."""
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    sent: list[float] = []
+    with started() as (g, stage, probe):
+        ctl = controller(g)
+        probe.node.create_subscription(Float64MultiArray, 'voltage_commands',
+                                       lambda m: sent.append(m.data[0]), 1000)
+        lockstep(g, stage, probe, ctl, 30, lambda k: 20e-6)
+        # best effort: the controller hears them, the probe's reliable log does not
+        bad = probe.node.create_publisher(JointState, 'joint_states', qos_profile_sensor_data)
+        raw = probe.node.create_publisher(JointState, 'joint_states', qos_profile_sensor_data)
+        feedback = next(s for s in ctl.subscriptions if s.topic_name == '/joint_states')
+        g.wait_for(lambda: bad.get_subscription_count() >= 1 and raw.get_subscription_count()
+                   >= 1 and feedback.get_publisher_count() >= 3, what='the bad publishers')
+        stamp_ns = T0_NS + 30 * P_NS + 1
+        for position in ([float('nan')], []):
+            msg = JointState(name=list(stage.get_parameter('joint_names').value),
+                             position=position, velocity=[0.0], effort=[1.0])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            bad.publish(msg)
+            stamp_ns += 1
+        raw.publish(b'\x00\x01\x00\x00\x07')  # the type's name, not its layout
+        g.wait_for(lambda: ctl.bad_feedback == 3, what='three refused samples')
+        before = ctl.commands_sent
+        for k in range(31, 61):
+            probe.tick(T0_NS + k * P_NS)
+        g.wait_for(lambda: ctl.commands_sent == before + 30 and len(sent) == ctl.commands_sent,
+                   what='the commands after them')
+        x = np.array(probe.states.x())
+    assert np.all(np.isfinite(sent)) and ctl.bad_feedback == 3
+    # the loop as if they had not been sent
+    np.testing.assert_allclose(x, twin(60, lambda k: 20e-6)[:len(x)], rtol=0, atol=1e-9 * 20e-6)
+
+
 def test_bad_gains_or_compensator_exit_with_a_reason():
     import subprocess
     import sys

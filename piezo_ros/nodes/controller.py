@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import struct
 from array import array
 from typing import Any
 
@@ -13,6 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_ros.core import names
+from piezo_ros.core.cdr import decode_joint_state
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
 from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
@@ -74,8 +76,10 @@ class ControllerNode(Node):
         self._pub = self.create_publisher(Float64MultiArray, names.VOLTAGE_COMMANDS, 10)
         self._command = Float64MultiArray()
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self.bad_feedback = 0  # samples refused: undecodable, or positions unfit to use
+        # raw, decoded here: a third of the cost of rclpy's conversion, at every sample
         self.create_subscription(JointState, names.JOINT_STATES, self._on_feedback,
-                                 qos_profile_sensor_data)
+                                 qos_profile_sensor_data, raw=True)
         self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_targets, 10)
         self.create_subscription(Float64, names.POSITION, self._on_position, 10)
         self.create_timer(0.01, self._check_stale)
@@ -101,37 +105,54 @@ class ControllerNode(Node):
         return Servo(compensator, gains, np.array(low), np.array(high), 1e-3,
                      bool(values['feedforward']))
 
-    def _on_feedback(self, msg: JointState) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    def _on_feedback(self, data: bytes) -> None:
+        try:
+            stamp, joints, (x, _, effort) = decode_joint_state(data)
+        except (struct.error, ValueError, UnicodeDecodeError, IndexError):
+            self._refuse('undecodable bytes')
+            return
+        if self._servo is not None and (joints != self._joints or stamp <= self._last_stamp_ns):
+            return  # another stage, or a sample out of order: not this loop's
+        reason = _unfit(joints, x, 'position')
+        engaging = self._servo is None or (self._period_s and (
+            stamp - self._last_stamp_ns) * 1e-9 > self.get_parameter(
+                'stale_periods').value * self._period_s)
+        if not reason and engaging:  # the voltages applied: where the loop takes over
+            reason = _unfit(joints, effort, 'effort')
+        if reason:
+            self._refuse(reason)
+            return
         self._last_seen_ns = self.get_clock().now().nanoseconds
-        x = np.asarray(msg.position, float)
         if self._servo is None:
-            self._joints = list(msg.name)
+            self._joints = joints
             self._servo = self._make(self._joints)
             self._servo.target[:] = x
-            self._servo.engage(np.asarray(msg.effort, float), x)
+            self._servo.engage(effort, x)
             self._last_stamp_ns = stamp
             return
-        if list(msg.name) != self._joints or stamp <= self._last_stamp_ns:
-            return  # another stage, or a sample out of order: not this loop's
         gap_s = (stamp - self._last_stamp_ns) * 1e-9
         self._last_stamp_ns = stamp
         if self.stale:
             self.stale = False
             self.get_logger().info('feedback is back')
-        if self._period_s and gap_s > self.get_parameter('stale_periods').value * self._period_s:
+        if engaging:
             # after an outage the loop takes over again from the applied voltages, as at
             # its first sample: integrated over the gap at the error it ends with, the
             # integrator jumps by ki e gap (200 ms at a 10 um error: a command of 150 V, the
             # limit, where the voltage was 20 V)
             self.feedback_gaps += 1
-            self._servo.engage(np.asarray(msg.effort, float), x)
+            self._servo.engage(effort, x)
             return
         self._period_s = gap_s
         u = self._servo.step(x, self._period_s)
         self._command.data = array('d', u.tobytes())  # one message, refilled: publish copies
         self._pub.publish(self._command)
         self.commands_sent += 1
+
+    def _refuse(self, reason: str) -> None:
+        self.bad_feedback += 1
+        self.get_logger().warning(f'refused a joint_states sample: {reason} '
+                                  f'({self.bad_feedback} so far)', throttle_duration_sec=1.0)
 
     def _on_targets(self, msg: JointState) -> None:
         if self._servo is None or not len(msg.position):
@@ -161,12 +182,12 @@ class ControllerNode(Node):
             self.stale = True
             self.stale_events += 1
             self.get_logger().warning(
-                f'no joint_states for {silent_s * 1e3:.1f} ms: feedback is stale, sending '
+                f'no usable joint_states for {silent_s * 1e3:.1f} ms: feedback is stale, sending '
                 'nothing (the stage holds the last voltages)')
 
     def _publish_diagnostics(self) -> None:
         values = {'stale': int(self.stale), 'stale_events': self.stale_events,
-                  'feedback_gaps': self.feedback_gaps,
+                  'feedback_gaps': self.feedback_gaps, 'bad_feedback': self.bad_feedback,
                   'commands_sent': self.commands_sent, 'period_s': self._period_s,
                   'targets_clamped': self._servo.targets_clamped if self._servo else 0}
         status = DiagnosticStatus(
@@ -177,6 +198,17 @@ class ControllerNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._pub_diag.publish(msg)
+
+
+def _unfit(joints: list[str], values: np.ndarray, field: str) -> str:
+    """Why values cannot serve as one number per joint, or ''."""
+    if not joints:
+        return 'no joint names'
+    if values.size != len(joints):
+        return f'{values.size} {field} value(s) for {len(joints)} joint(s)'
+    if not np.all(np.isfinite(values)):
+        return f'a non-finite {field}'
+    return ''
 
 
 def main(args: list[str] | None = None) -> None:
