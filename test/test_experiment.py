@@ -185,6 +185,46 @@ def test_the_kernels_repeats_of_the_parent_death_signal_are_taken_once():
     assert not repeated_parent_death([signal.SIGTERM], None)  # not started by a tool
 
 
+def test_a_parent_death_signal_while_the_parent_s_threads_end_is_a_repeat(tmp_path):
+    """The handover itself: the parent's main thread (which started the child) has ended and
+    another of its threads still runs, so getppid() is still the parent. A signal then is
+    the kernel's repeat; before, it counted as a second request (seen: a killed experiment
+    left a bag without its footer, one run in a suite)."""
+    import subprocess
+    import sys
+    import time
+
+    result = tmp_path / 'result'
+    child = (
+        'import ctypes, os, signal, sys, time\n'
+        'from piezo_ros.nodes.spin import PR_SET_PDEATHSIG, repeated_parent_death\n'
+        'parent, got = int(sys.argv[1]), []\n'
+        'signal.signal(signal.SIGTERM, lambda *_: got.append(os.getppid() == parent))\n'
+        'ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)\n'
+        'open(sys.argv[2] + ".ready", "w").close()\n'
+        'end = time.monotonic() + 20\n'
+        'while not got and time.monotonic() < end:\n'
+        '    time.sleep(0.001)\n'
+        'ok = repeated_parent_death([signal.SIGTERM], parent)\n'
+        'open(sys.argv[2], "w").write(f"{got} {ok}")\n')
+    parent = (
+        'import ctypes, os, subprocess, sys, threading, time\n'
+        'threading.Thread(target=time.sleep, args=(3.0,)).start()  # keeps the process\n'
+        f'subprocess.Popen([sys.executable, "-c", {child!r}, str(os.getpid()), {str(result)!r}])\n'
+        'end = time.monotonic() + 20\n'
+        f'while not os.path.exists({str(result)!r} + ".ready") and time.monotonic() < end:\n'
+        '    time.sleep(0.001)\n'
+        'ctypes.CDLL(None).pthread_exit(None)  # the main thread alone ends\n')
+    proc = subprocess.Popen([sys.executable, '-c', parent], cwd=REPO)
+    deadline = time.monotonic() + 30
+    while not result.exists() or not result.read_text():
+        assert time.monotonic() < deadline, 'no result from the child'
+        time.sleep(0.01)
+    assert proc.wait(timeout=30) == 0
+    # the signal came while getppid() was the parent, and it is taken as the repeat
+    assert result.read_text() == '[True] True'
+
+
 @pytest.mark.parametrize('signum', ['SIGTERM', 'SIGKILL'])
 def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path, signum):
     """SIGTERM (as `kill` or a CI timeout sends) to piezo_experiment: it stops the three

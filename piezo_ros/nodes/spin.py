@@ -118,9 +118,23 @@ def end_with_parent() -> int | None:
 
 def repeated_parent_death(stop: list[int], parent: int | None) -> bool:
     """Whether a signal is the kernel's repeat of the parent-death signal (see
-    `end_with_parent`): one came already and the parent is gone. Counted as a second
-    request, it made the recorder give up its backlog and leave a bag to recover."""
-    return bool(stop) and parent is not None and os.getppid() != parent
+    `end_with_parent`): one came already and the parent is gone or ending. Counted as a
+    second request, it made the recorder give up its backlog and leave a bag to recover.
+
+    While the parent's threads end one by one, this process stays theirs (getppid() is
+    still the parent) and takes a signal as each goes, over a few ms; the parent's main
+    thread is a zombie by then."""
+    return bool(stop) and parent is not None and (os.getppid() != parent
+                                                  or _ending(parent))
+
+
+def _ending(pid: int) -> bool:
+    """Whether process pid is a zombie, being reaped, or gone."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] in ('Z', 'X')
+    except (OSError, IndexError):
+        return True
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
