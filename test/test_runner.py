@@ -125,3 +125,40 @@ def test_servo_targets_off_the_grid_are_sampled_at_the_next_step():
         stage.apply(twin.step(stage.x))
     np.testing.assert_allclose(runner.stage.x, stage.x, rtol=1e-12)
     assert runner.stage.u == pytest.approx(stage.u, rel=1e-12)
+
+
+def test_a_clock_jump_far_ahead_is_sat_out_by_the_servo_not_stepped_through():
+    """A year ahead under servo control (a simulator's /clock from 0 to a bag's epoch time):
+    stepping the servo 3e10 times held the node for weeks. Past SERVO_CATCH_UP_STEPS the
+    servo's last voltages are held over the jump, exactly, and it takes over again without a
+    kick; a shorter catch-up still steps it exactly."""
+    from piezo_ros.core.control import PidGains
+    from piezo_ros.core.control.servo import Servo
+    from piezo_ros.core.model.runner import SERVO_CATCH_UP_STEPS
+
+    class Counted(Servo):
+        steps = 0
+
+        def step(self, x, dt_s=None):
+            Counted.steps += 1
+            assert Counted.steps < 3 * SERVO_CATCH_UP_STEPS, 'stepped through the jump'
+            return super().step(x, dt_s)
+
+    runner = make()
+    runner.engage(Counted([PiezoStage().params[0]], PidGains(), np.array([-30.0]),
+                          np.array([150.0]), 1e-3))
+    runner.servo.target[:] = 25e-6
+    runner.advance_to(T0 + 300 * P)  # settled at the target, stepped
+    assert Counted.steps == 300 and runner.servo_jumps == 0
+    held = PiezoStage(runner.stage.params, 1e-3, runner.stage.state)
+    u_before = runner.stage.u.copy()
+    year = 365 * 86400 * 1000  # steps
+    runner.advance_to(T0 + (300 + year) * P + 400_000)
+    assert runner.servo_jumps == 1 and Counted.steps == 301  # one step, after the jump
+    assert runner.t_ns == T0 + (300 + year) * P
+    held.advance(year)  # the stage's own closed form over the jump
+    np.testing.assert_allclose(runner.stage.x, held.x, rtol=1e-12)
+    assert abs(runner.stage.u[0] - u_before[0]) < 0.05  # taken over without a kick
+    runner.servo.target[:] = 30e-6
+    runner.advance_to(T0 + (300 + year + 300) * P)  # and it tracks on
+    assert runner.stage.x[0] == pytest.approx(30e-6, rel=1e-3)

@@ -136,3 +136,24 @@ def test_joint_commands_carry_position_targets_by_name_in_servo_mode():
             probe.tick(T0_NS + k * P_NS)
         x = probe.states.position[-1]
         assert abs(x[0]) < 1e-8 and abs(x[1] - 12e-6) <= 0.01 * 12e-6
+
+
+def test_a_clock_jump_ahead_is_sat_out_by_the_servo_and_reported():
+    """/clock jumping an hour ahead under servo control: the stage answers at once with its
+    sample at the new time (the servo sat the jump out, warned and counted), and the loop
+    holds its target from there. Before, it stepped the servo 3.6 million times first."""
+    from piezo_ros.core.model.runner import SERVO_CATCH_UP_STEPS
+
+    hour_ns = 3600 * 1_000_000_000
+    with started(**SERVO_PARAMS) as (g, stage, probe):
+        probe.send(stage, probe.joint_commands, JointState(name=['piezo'], position=[15e-6]))
+        for k in range(1, 200):
+            probe.tick(T0_NS + k * P_NS)
+        assert stage.runner.servo_jumps == 0
+        probe.tick(T0_NS + 199 * P_NS + hour_ns)
+        assert stage.runner.servo_jumps == 1 and hour_ns // P_NS > SERVO_CATCH_UP_STEPS
+        stamp = probe.states.stamps[-1]
+        assert stamp == T0_NS + 199 * P_NS + hour_ns
+        for k in range(200, 260):
+            probe.tick(T0_NS + k * P_NS + hour_ns)
+        assert abs(probe.states.x()[-1] - 15e-6) <= 1e-3 * 15e-6

@@ -230,10 +230,16 @@ class PiezoStageNode(Node):
         """Advance the model to the clock and publish the new sample (the timer's callback,
         or called by the executable's loop)."""
         self._tick_clock_ns = self.get_clock().now().nanoseconds
+        jumps, before_ns = self._runner.servo_jumps, self._runner.t_ns
         result = self._runner.advance_to(self._tick_clock_ns)
         if result.jumped_back:
             self.get_logger().warning(
                 'clock went backwards: holding the state and restarting time at '
+                f'{self._runner.t_ns * 1e-9:.6f} s')
+        if self._runner.servo_jumps != jumps:
+            self.get_logger().warning(
+                f'clock jumped {(self._runner.t_ns - before_ns) * 1e-9:.6g} s ahead: the servo '
+                'sat it out with its voltages held, and took over again at '
                 f'{self._runner.t_ns * 1e-9:.6f} s')
         self._ticks += 1
         self._late_ticks += result.steps > 1
@@ -383,7 +389,8 @@ class PiezoStageNode(Node):
                   'late_ticks': self._late_ticks, 'rejected_commands': f.rejected,
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
-                  'time_jumps_back': r.time_jumps_back, 'model_time_s': (r.t_ns or 0) * 1e-9,
+                  'time_jumps_back': r.time_jumps_back, 'servo_jumps': r.servo_jumps,
+                  'model_time_s': (r.t_ns or 0) * 1e-9,
                   'tick_clock_s': self._tick_clock_ns * 1e-9,
                   'servo': int(r.servo is not None),
                   'targets_clamped': r.servo.targets_clamped if r.servo is not None else 0,

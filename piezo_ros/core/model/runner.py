@@ -10,6 +10,9 @@ import numpy as np
 from piezo_ros.core.model.stage import Joints, PiezoStage, StageState
 
 VOLTAGE, TARGET = 'voltage', 'target'
+# the most servo steps one catch-up runs (10 s at 1 kHz, about a second of CPU): a clock that
+# jumps further ahead (a simulator's /clock from 0 to a bag's epoch time) is sat out
+SERVO_CATCH_UP_STEPS = 10_000
 
 
 class Controller(Protocol):
@@ -63,6 +66,7 @@ class StageRunner:
         self._pending: deque[tuple[int, np.ndarray, np.ndarray | None]] = deque()
         self._applied: list[Applied] = []
         self.time_jumps_back = 0
+        self.servo_jumps = 0  # catch-ups past SERVO_CATCH_UP_STEPS the servo sat out
 
     @property
     def t_ns(self) -> int | None:
@@ -209,7 +213,16 @@ class StageRunner:
             if self.servo is not None and (to - self._origin_ns) % period == 0:
                 self._control()
         whole = (t_ns - self._t_ns) // period
-        if whole and self.servo is not None:  # the servo acts at every step
+        if whole > SERVO_CATCH_UP_STEPS and self.servo is not None:
+            # stepping the servo through it would hold the node for whole * 50 us (a year
+            # ahead: 18 days): its last voltages held over the jump (exact), then it takes
+            # over anew from where the stage is, without a kick
+            self.servo_jumps += 1
+            self.stage.advance(whole)
+            self._t_ns += whole * period
+            self.servo.engage(self.stage.u, self.stage.x)
+            self._control()
+        elif whole and self.servo is not None:  # the servo acts at every step
             for _ in range(whole):
                 self.stage.advance()
                 self._t_ns += period
