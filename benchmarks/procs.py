@@ -28,9 +28,10 @@ class Probe:
     where callbacks take the message info (rclpy 7.1's EventsExecutor fails on those).
     """
 
-    def __init__(self, name: str, message_info: bool = False) -> None:
+    def __init__(self, name: str, message_info: bool = False,
+                 domain_id: int | None = None) -> None:
         self.context = Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node(name, context=self.context)
         self.executor = (SingleThreadedExecutor if message_info else EventsExecutor)(
             context=self.context)
