@@ -129,8 +129,8 @@ def test_after_an_outage_the_loop_takes_over_without_a_kick():
 def test_bad_feedback_is_refused_and_the_loop_goes_on():
     """joint_states samples the loop cannot use, from another publisher between the stage's:
     a NaN position, a position missing, bytes that are no JointState. Each is counted and
-    dropped; before, the NaN went into the integrator (every command after it NaN) and a
-    missing position raised in the callback."""
+    dropped; before, the NaN went into the servo's state and its next step raised in the
+    callback (the inverse did not converge), which stopped the node."""
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
