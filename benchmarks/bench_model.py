@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from reference import reference_held  # noqa: E402
 
-from benchmarks.common import write_table  # noqa: E402
+from benchmarks.common import untimed_in_parallel, write_table  # noqa: E402
 from piezo_ros.core import PiezoStage, StageParams, hysteresis_update, simulate  # noqa: E402
 from piezo_ros.core.model.discretize import zoh  # noqa: E402
 from piezo_ros.core.signals.waveforms import Waveform  # noqa: E402
@@ -77,24 +77,25 @@ def timed(fn, *args) -> tuple[np.ndarray, float]:
 
 def accuracy() -> None:
     rows = []
-    for amplitude in (80.0, 100.0):
-        for dt in (1e-4, 1e-3, 5e-3, 1e-2):
-            u = Waveform(amplitude=amplitude).sample(np.arange(int(round(T_END / dt)) + 1) * dt)
-            ref = reference_held(u, dt)
-            peak = np.max(np.abs(ref))
-            exact, t_exact = timed(lambda: simulate(u, dt).displacement)
-            candidates = {'this model (exact update)': (exact, t_exact),
-                          'explicit Euler': timed(fixed_step, u, dt, 'euler'),
-                          'RK4': timed(fixed_step, u, dt, 'rk4'),
-                          'solve_ivp RK45 (default tol)': timed(adaptive, u, dt, 'RK45'),
-                          'solve_ivp LSODA (default tol)': timed(adaptive, u, dt, 'LSODA')}
-            if dt == 1e-3:
-                candidates['solve_ivp Radau rtol 1e-8'] = timed(adaptive, u, dt, 'Radau', 1e-8)
-            for name, (x, seconds) in candidates.items():
-                err = np.max(np.abs(x - ref)) / peak if np.all(np.isfinite(x)) else float('inf')
-                rows.append([f'{amplitude:g}', f'{dt:g}', name,
-                             'diverged' if err == float('inf') else f'{err:.2e}',
-                             f'{seconds * 1e3:.2f}', f'{seconds / t_exact:.0f}x'])
+    cases = [(a, dt) for a in (80.0, 100.0) for dt in (1e-4, 1e-3, 5e-3, 1e-2)]
+    inputs = [Waveform(amplitude=a).sample(np.arange(int(round(T_END / dt)) + 1) * dt)
+              for a, dt in cases]
+    references = untimed_in_parallel(reference_held, inputs, [dt for _, dt in cases])
+    for (amplitude, dt), u, ref in zip(cases, inputs, references):
+        peak = np.max(np.abs(ref))
+        exact, t_exact = timed(lambda: simulate(u, dt).displacement)
+        candidates = {'this model (exact update)': (exact, t_exact),
+                      'explicit Euler': timed(fixed_step, u, dt, 'euler'),
+                      'RK4': timed(fixed_step, u, dt, 'rk4'),
+                      'solve_ivp RK45 (default tol)': timed(adaptive, u, dt, 'RK45'),
+                      'solve_ivp LSODA (default tol)': timed(adaptive, u, dt, 'LSODA')}
+        if dt == 1e-3:
+            candidates['solve_ivp Radau rtol 1e-8'] = timed(adaptive, u, dt, 'Radau', 1e-8)
+        for name, (x, seconds) in candidates.items():
+            err = np.max(np.abs(x - ref)) / peak if np.all(np.isfinite(x)) else float('inf')
+            rows.append([f'{amplitude:g}', f'{dt:g}', name,
+                         'diverged' if err == float('inf') else f'{err:.2e}',
+                         f'{seconds * 1e3:.2f}', f'{seconds / t_exact:.0f}x'])
     write_table('model_accuracy', 'Model accuracy and cost (paper triangles, 3 s)',
                 ['amplitude [V]', 'dt [s]', 'method', 'max error / peak', 'wall [ms]',
                  'time / this model'], rows,

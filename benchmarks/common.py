@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import os
 import platform
+from concurrent.futures import ProcessPoolExecutor
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -28,6 +30,15 @@ def machine() -> str:
         rclpy_version = 'unknown'
     return (f'{os.cpu_count()} cores, {model}; Python {platform.python_version()}, '
             f'rclpy {rclpy_version}')
+
+
+def untimed_in_parallel(fn, *iterables) -> list:
+    """fn over the iterables on every core, for work no table times (reference solutions):
+    it halves what the bench waits for them. Spawned workers, so that no DDS thread state
+    of this process is forked."""
+    with ProcessPoolExecutor(os.cpu_count(),
+                             mp_context=multiprocessing.get_context('spawn')) as pool:
+        return list(pool.map(fn, *iterables))
 
 
 def write_table(name: str, title: str, header: list[str], rows: list[list],
