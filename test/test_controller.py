@@ -128,9 +128,10 @@ def test_after_an_outage_the_loop_takes_over_without_a_kick():
 
 def test_bad_feedback_is_refused_and_the_loop_goes_on():
     """joint_states samples the loop cannot use, from another publisher between the stage's:
-    a NaN position, a position missing, bytes that are no JointState. Each is counted and
-    dropped; before, the NaN went into the servo's state and its next step raised in the
-    callback (the inverse did not converge), which stopped the node."""
+    a NaN position, a position missing, bytes that are no JointState; and usable ones of
+    another stage's joints or out of order, counted apart (before, ignored without a word).
+    Each is counted and dropped; before, the NaN went into the servo's state and its next
+    step raised in the callback (the inverse did not converge), which stopped the node."""
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -156,13 +157,20 @@ def test_bad_feedback_is_refused_and_the_loop_goes_on():
             stamp_ns += 1
         raw.publish(b'\x00\x01\x00\x00\x07')  # the type's name, not its layout
         g.wait_for(lambda: ctl.bad_feedback == 3, what='three refused samples')
+        # usable, but not this loop's: another stage's joints, and a sample out of order
+        for names, at_ns in ((['other'], stamp_ns), (stage.get_parameter('joint_names').value,
+                                                     T0_NS + 29 * P_NS)):
+            msg = JointState(name=list(names), position=[1e-6], velocity=[0.0], effort=[1.0])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(at_ns, 1_000_000_000)
+            bad.publish(msg)
+        g.wait_for(lambda: ctl.foreign_feedback == 2, what='two samples ignored')
         before = ctl.commands_sent
         for k in range(31, 61):
             probe.tick(T0_NS + k * P_NS)
         g.wait_for(lambda: ctl.commands_sent == before + 30 and len(sent) == ctl.commands_sent,
                    what='the commands after them')
         x = np.array(probe.states.x())
-    assert np.all(np.isfinite(sent)) and ctl.bad_feedback == 3
+    assert np.all(np.isfinite(sent)) and (ctl.bad_feedback, ctl.foreign_feedback) == (3, 2)
     # the loop as if they had not been sent
     np.testing.assert_allclose(x, twin(60, lambda k: 20e-6)[:len(x)], rtol=0, atol=1e-9 * 20e-6)
 

@@ -77,6 +77,7 @@ class ControllerNode(Node):
         self._command = Float64MultiArray()
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self.bad_feedback = 0  # samples refused: undecodable, or positions unfit to use
+        self.foreign_feedback = 0  # samples ignored: other joints, or out of order
         # raw, decoded here: a third of the cost of rclpy's conversion, at every sample
         self.create_subscription(JointState, names.JOINT_STATES, self._on_feedback,
                                  qos_profile_sensor_data, raw=True)
@@ -112,7 +113,14 @@ class ControllerNode(Node):
             self._refuse('undecodable bytes')
             return
         if self._servo is not None and (joints != self._joints or stamp <= self._last_stamp_ns):
-            return  # another stage, or a sample out of order: not this loop's
+            # not this loop's: another stage's joints, or a sample out of order
+            self.foreign_feedback += 1
+            self.get_logger().warning(
+                'ignored a joint_states sample: ' + (
+                    f'joints {joints}, not {self._joints}' if joints != self._joints else
+                    'stamped no later than the last one used') +
+                f' ({self.foreign_feedback} so far)', throttle_duration_sec=1.0)
+            return
         reason = _unfit(joints, x, 'position')
         engaging = self._servo is None or (self._period_s and (
             stamp - self._last_stamp_ns) * 1e-9 > self.get_parameter(
@@ -188,6 +196,7 @@ class ControllerNode(Node):
     def _publish_diagnostics(self) -> None:
         values = {'stale': int(self.stale), 'stale_events': self.stale_events,
                   'feedback_gaps': self.feedback_gaps, 'bad_feedback': self.bad_feedback,
+                  'foreign_feedback': self.foreign_feedback,
                   'commands_sent': self.commands_sent, 'period_s': self._period_s,
                   'targets_clamped': self._servo.targets_clamped if self._servo else 0}
         status = DiagnosticStatus(
