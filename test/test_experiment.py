@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from piezo_ros.cli.experiment import ExperimentError, ExperimentRun
 from piezo_ros.core import StageParams, replay
 from piezo_ros.core.analysis.experiment import load_experiment, timeline
 from piezo_ros.core.analysis.report import analyse
@@ -279,3 +280,42 @@ def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path, si
                 pass
         if proc.poll() is None:
             proc.kill()
+
+
+class _Lagging(ExperimentRun):
+    """An experiment whose recorder reports its progress one message per spin, up to
+    `reaches`: the bookkeeping of `_wait_recorded` without the processes."""
+
+    def __init__(self, tmp_path: Path, reaches: int) -> None:
+        super().__init__(tmp_path / 'bag', 80.0, 1.0, 1, 1000.0, tmp_path / 'logs')
+        self.stage: list[dict[str, str]] = []
+        self.recorder: dict[str, str] = {}
+        self.spins, self.reaches = 0, reaches
+
+    def _spin(self, what: str, may_end: tuple[str, ...] = ('waveform',)) -> None:
+        self.spins += 1
+        if self.spins == 3:  # the stage's diagnostics after the tail
+            self.stage.append({'samples': '5200', 'applied_published': '4001'})
+        taken = min(self.spins * 1000, self.reaches)
+        self.recorder.update({'/joint_states last sequence number': str(taken),
+                              '/applied_commands last sequence number': str(min(taken, 4001))})
+
+
+class _Names:
+    @staticmethod
+    def resolve_topic_name(topic: str) -> str:
+        return '/' + topic
+
+
+def test_the_bag_is_closed_only_once_the_recorder_has_what_the_stage_published(tmp_path):
+    """Closing while the recorder is behind lost what the stage's writers still held (a bag
+    kept 1001 of 2403 applied commands, and the experiment said it succeeded)."""
+    run = _Lagging(tmp_path, reaches=5200)
+    run._wait_recorded(run.stage, run.recorder, _Names())
+    assert run.spins == 6  # 5200 samples: the sixth report reaches them
+    stuck = _Lagging(tmp_path, reaches=3000)
+    stuck.recorded_timeout_s = 0.2
+    with pytest.raises(ExperimentError, match=r"the recorder did not get all the stage "
+                       r"published within 0.2 s .*'/joint_states': '3000 of 5200', "
+                       r"'/applied_commands': '3000 of 4001'"):
+        stuck._wait_recorded(stuck.stage, stuck.recorder, _Names())

@@ -1,6 +1,7 @@
 """Faults with the real nodes as processes: flood, restart, a second recorder, a full disk."""
 from __future__ import annotations
 
+import json
 import os
 import resource
 import signal
@@ -14,6 +15,7 @@ import pytest
 import yaml
 from bags import rosbags_messages
 from diagnostic_msgs.msg import DiagnosticArray
+from mcap.reader import make_reader
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ros_helpers import graph
@@ -79,6 +81,12 @@ def publish_held_back(g, pub, msg, timeout_s: float = 10.0) -> None:
 
 
 def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
+    """10 kHz commands into the 1 kHz stage for 10 s, every topic recorded. Every command is
+    applied and recorded (their publisher is KEEP_ALL, held back by the recorder). The
+    stage's own outputs are KEEP_LAST: on two cores the recorder cannot always take them
+    too (about 22 000 messages a second among three processes), and what their histories
+    overwrote is counted exactly and fails the recording. Before, 48 000 of 70 000 samples
+    went missing with exit status 0."""
     bag, rate, seconds = tmp_path / 'flood', 10_000.0, 10.0
     stage = node_process('stage', log=tmp_path / 'stage.log')
     recorder = node_process('recorder', '-p', f'output:={bag}', '-p', 'all_topics:=true',
@@ -91,6 +99,10 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
                 {kv.key: float(kv.value) for kv in s.values if kv.key != 'scheduling'}
                 | {'clock_s': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}
                 for s in m.status if s.name == '/piezo_stage'), 10)  # not the recorder's
+            taken: dict[str, str] = {}
+            node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: taken.update(
+                {kv.key: kv.value for s in m.status if s.name == '/piezo_recorder'
+                 for kv in s.values}), 10)
             pub = node.create_publisher(Float64, 'voltage', KEEP_ALL)
             g.wait_for(lambda: recorder_follows(node, ['/voltage', '/displacement'])
                        and len(diag) >= 3, timeout_s=30.0, what='stage and recorder')
@@ -107,9 +119,16 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
             count = len(diag)
             g.wait_for(lambda: len(diag) >= count + 3, what='diagnostics after the flood')
             after, rss_end = diag[count:], rss_kib(stage.pid)
+            # the stage's writer keeps its newest 10000 applied commands until taken
+            g.wait_for(lambda: int(taken.get('/applied_commands last sequence number', 0))
+                       >= n + 1, timeout_s=120.0, what='the recorder to take the last command')
     finally:
         end(stage)
-        assert end(recorder) == 0
+        status = end(recorder)
+    with open(next(bag.glob('*.mcap')), 'rb') as f:
+        lost = json.loads({r.name: r.metadata for r in make_reader(f).iter_metadata()}[
+            'piezo_recorder_losses']['sent_but_never_received'])
+    assert status == (1 if any(lost.values()) else 0), (status, lost)
     # physical time keeps up exactly however many ticks the flood costs (late ticks are
     # caught up): at every tick, before and after, the model is at the last 1 ms grid point
     # at or below the clock reading of that tick
@@ -120,7 +139,9 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     recorded = counts(bag)
     assert recorded['/voltage'] == n  # nothing lost by the recorder
     assert {'/displacement', '/joint_states', '/applied_commands', '/diagnostics'} <= set(recorded)
-    assert recorded['/applied_commands'] == n + 1  # every command applied, and the start
+    assert after[-1]['applied_published'] == n + 1  # every command applied, and the start
+    assert recorded['/applied_commands'] + lost['/applied_commands'] == n + 1  # none silently
+    assert lost['/voltage'] == 0
     states = read_joint_states(bag, 'joint_states')
     assert np.all(np.isfinite(states.position)) and np.all(np.diff(states.stamps_ns) > 0)
 

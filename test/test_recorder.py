@@ -160,13 +160,13 @@ def test_split_by_size_loses_nothing(tmp_path):
 class RecorderProcess:
     """`piezo_recorder` as a subprocess, fed by a KEEP_ALL reliable publisher in the test."""
 
-    def __init__(self, g, bag: Path, *params: str) -> None:
+    def __init__(self, g, bag: Path, *params: str, qos: QoSProfile = KEEP_ALL) -> None:
         args = [sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args', '-p',
                 f'output:={bag}', '-p', 'topics:=[flood]', *params]
         self.proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
         self.node = g.add(Node('flood_pub', context=g.context))
-        self.pub = self.node.create_publisher(Float64, 'flood', KEEP_ALL)
+        self.pub = self.node.create_publisher(Float64, 'flood', qos)
         self.g = g
 
     def wait_subscribed(self) -> None:
@@ -236,6 +236,61 @@ def test_a_reliable_topic_is_not_thinned_when_the_publisher_outruns_the_recorder
             rec.kill_if_running()
     assert rec.proc.returncode == 0, out
     assert [m.data for _, m in rosbags_messages(bag)['/flood']] == [float(i) for i in range(n)]
+
+
+def test_what_a_keep_last_publisher_overwrote_is_counted_and_fails_the_recording(tmp_path):
+    """A reliable KEEP_LAST publisher (depth 10, rclpy's usual) as fast as it can: its
+    history overwrites what the recorder has not taken yet, and DDS tells no reader. Before,
+    the recorder wrote the rest and exited 0; now the gaps in the writer's sequence numbers
+    are counted exactly, logged, kept in the bag's metadata, and the exit status is 1."""
+    bag, n = tmp_path / 'overwritten', 40_000
+    with graph() as g:
+        rec = RecorderProcess(g, bag, qos=QoSProfile(depth=10))
+        try:
+            rec.wait_subscribed()
+            rec.publish(n)  # then waits until the last ten are acknowledged
+            out = rec.stop(signal.SIGINT)
+        finally:
+            rec.kill_if_running()
+    values = [m.data for _, m in rosbags_messages(bag)['/flood']]
+    lost = n - len(values)
+    assert lost > 0, 'the publisher never outran the recorder: nothing tested'
+    assert values == sorted(values) and values[-1] == n - 1 and len(set(values)) == len(values)
+    assert rec.proc.returncode == 1, out
+    assert f"sent but never received, by the gaps in each publisher's sequence numbers: " \
+        f"{{'/flood': {lost}}}" in out
+    with open(next(bag.glob('*.mcap')), 'rb') as f:
+        records = {r.name: r.metadata for r in make_reader(f).iter_metadata()}
+    assert records['piezo_recorder_losses'] == {
+        'sent_but_never_received': f'{{"/flood": {lost}}}', 'not_counted_for_a_while': '[]'}
+
+
+def test_a_publisher_restarted_or_joined_is_not_a_loss(tmp_path):
+    """A new publisher numbers from 1 again, and two publishers interleave their numbers:
+    neither may count as a loss. While a topic has several publishers its losses are not
+    counted, and the log says so."""
+    bag = tmp_path / 'writers'
+    with graph() as g:
+        rec = RecorderProcess(g, bag)
+        try:
+            rec.wait_subscribed()
+            rec.publish(500)
+            rec.node.destroy_publisher(rec.pub)  # a restart: a new writer, numbers from 1
+            rec.pub = rec.node.create_publisher(Float64, 'flood', KEEP_ALL)
+            g.wait_for(lambda: rec.pub.get_subscription_count() > 0, 30.0, 'the new writer')
+            rec.publish(300)
+            second = rec.node.create_publisher(Float64, 'flood', KEEP_ALL)
+            g.wait_for(lambda: second.get_subscription_count() > 0, 30.0, 'a second writer')
+            for i in range(100):
+                rec.pub.publish(Float64(data=float(1000 + i)))
+                second.publish(Float64(data=float(2000 + i)))
+            assert rec.pub.wait_for_all_acked() and second.wait_for_all_acked()
+            out = rec.stop(signal.SIGINT)
+        finally:
+            rec.kill_if_running()
+    assert rec.proc.returncode == 0, out
+    assert counts_in_metadata(bag) == {'/flood': 1000}
+    assert "losses not counted on ['/flood'] while it had several publishers" in out
 
 
 HELD_IN_DDS = """

@@ -59,6 +59,7 @@ class ExperimentRun:
         }
         self.procs: dict[str, subprocess.Popen] = {}
         self.timeout_s = 30.0 + (duration_s or cycles / frequency_hz)
+        self.recorded_timeout_s = 30.0
 
     def run(self) -> Path:
         """Run it and return the bag directory."""
@@ -91,12 +92,18 @@ class ExperimentRun:
                                            lambda _m: playing.append(True), 10)
 
         recorded: set[str] = set()  # topics the recorder has received a message on
+        recorder: dict[str, str] = {}  # its last diagnostics
+        stage: list[dict[str, str]] = []  # the stage's, in order
 
         def on_diagnostics(msg: DiagnosticArray) -> None:
             for status in msg.status:
+                values = {v.key: v.value for v in status.values}
                 if status.name == f'/{names.RECORDER_NODE}':
-                    recorded.update(v.key.removesuffix(' received') for v in status.values
-                                    if v.key.endswith(' received') and v.value != '0')
+                    recorder.update(values)
+                    recorded.update(k.removesuffix(' received') for k, v in values.items()
+                                    if k.endswith(' received') and v != '0')
+                elif status.name == f'/{names.STAGE_NODE}':
+                    stage.append(values)
 
         node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diagnostics, 10)
 
@@ -116,6 +123,7 @@ class ExperimentRun:
         self._wait(lambda: done and done[-1], 'the waveform to finish', self.timeout_s)
         tail_end = time.monotonic() + TAIL_S  # record the stage settling after the last cycle
         self._wait(lambda: time.monotonic() >= tail_end, 'the tail')
+        self._wait_recorded(stage, recorder, node)
         self._call(stop, 'close the bag', took_effect=lambda: self.procs['recorder'].poll() == 0,
                    may_end=('waveform', 'recorder'))
         for name in ('recorder', 'waveform'):
@@ -123,6 +131,31 @@ class ExperimentRun:
                 raise ExperimentError(f'{name} exited with {self.procs[name].returncode}; '
                                       f'see {self.log_dir}')
         return self.out
+
+    def _wait_recorded(self, stage: list[dict[str, str]], recorder: dict[str, str],
+                       node: Node) -> None:
+        """Until the recorder has taken every sample and applied command the stage had
+        published at the end, by their sequence numbers. On a loaded host the recorder can
+        be seconds behind, with the rest still held by the stage's DDS writers: closing the
+        bag then would lose them (a bag once kept 1001 of 2403 applied commands)."""
+        seen = len(stage)
+        self._wait(lambda: len(stage) > seen, 'the stage\'s diagnostics after the tail')
+        want = {node.resolve_topic_name(names.JOINT_STATES): int(stage[-1]['samples']),
+                node.resolve_topic_name(names.APPLIED_COMMANDS):
+                    int(stage[-1]['applied_published'])}
+
+        def behind() -> dict[str, str]:
+            return {t: f'{recorder.get(f"{t} last sequence number", "none")} of {n}'
+                    for t, n in want.items()
+                    if int(recorder.get(f'{t} last sequence number', 0)) < n}
+        try:
+            self._wait(lambda: not behind(), 'the recorder to take what the stage published',
+                       self.recorded_timeout_s)
+        except ExperimentError:
+            raise ExperimentError(f'the recorder did not get all the stage published within '
+                                  f'{self.recorded_timeout_s:g} s (the last sequence number '
+                                  f'taken of the stage\'s): {behind()}; see {self.log_dir}'
+                                  ) from None
 
     def _wait(self, condition: Callable[[], bool], what: str, timeout_s: float = 30.0) -> None:
         deadline = time.monotonic() + timeout_s

@@ -87,6 +87,18 @@ READ_ONLY = (
 # commands queued while the executor is held up (a 10 kHz flood meeting a 100 ms host
 # stall): each is applied, none dropped by the reader's history
 COMMAND_DEPTH = 1000
+# the per-tick outputs keep up to a second at 1 kHz for a reliable reader that falls behind
+# (a recorder waiting for its disk), within about 8 MiB: at rclpy's usual depth of 10 such a
+# reader lost 48 000 of 70 000 samples in the 10 kHz flood test. Memory is only taken while
+# a reader is behind: what every reader has acknowledged is let go.
+STATE_HISTORY_BYTES, STATE_DEPTH_MAX = 8 << 20, 1000
+
+
+def state_depth(joints: int) -> int:
+    """The history depth of joint_states (and the scalar outputs) for this many joints."""
+    return max(10, min(STATE_DEPTH_MAX, STATE_HISTORY_BYTES // (64 + 40 * joints)))
+
+
 # every applied command, and late joiners (a recorder) still get the start: the replay
 # of a recording begins at a return to rest
 APPLIED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
@@ -140,12 +152,14 @@ class PiezoStageNode(Node):
         self._runner = StageRunner(PiezoStage(config.params), _period_ns(rate_hz))
         self._index = {name: i for i, name in enumerate(self._joints)}
         out = set(fixed['outputs'])
-        self._pub_states = self._publisher(out, JointState, names.JOINT_STATES, 10)
+        depth = state_depth(len(self._joints))
+        self._pub_states = self._publisher(out, JointState, names.JOINT_STATES, depth)
         self._pub_applied = self._publisher(out, JointState, names.APPLIED_COMMANDS, APPLIED_QOS)
         self._scalar_pubs = [(p, field) for p, field in (
-            (self._publisher(out, Float64, names.DISPLACEMENT, 10), 'x'),
-            (self._publisher(out, Float64, names.HYSTERESIS, 10), 'z'),
-            (self._publisher(out, Float64, names.APPLIED_VOLTAGE, 10), 'u')) if p is not None]
+            (self._publisher(out, Float64, names.DISPLACEMENT, STATE_DEPTH_MAX), 'x'),
+            (self._publisher(out, Float64, names.HYSTERESIS, STATE_DEPTH_MAX), 'z'),
+            (self._publisher(out, Float64, names.APPLIED_VOLTAGE, STATE_DEPTH_MAX), 'u'))
+            if p is not None]
         # serialized here: rclpy's conversion of a JointState costs more than the tick
         self._encoder = JointStateEncoder(self._joints)
         self._no_values, self._zeros = np.empty(0), np.zeros(len(self._joints))
@@ -161,7 +175,7 @@ class PiezoStageNode(Node):
         guard(self, [name for name, _, _ in PARAMETERS + SERVO],
               lambda v: _check(v, self._joints))
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self._ticks = self._late_ticks = self._samples = 0
+        self._ticks = self._late_ticks = self._samples = self._applied_published = 0
         self._published_ns: int | None = None
         self._tick_clock_ns = 0  # the clock when the last tick read it
         self._external_ticks = False  # see tick_externally
@@ -265,6 +279,7 @@ class PiezoStageNode(Node):
             still = self._zeros if event.rest else self._no_values
             self._pub_applied.publish(self._encoder.encode(event.t_ns, still, still,
                                                            event.voltage))
+            self._applied_published += 1
 
     def _on_voltage(self, msg: Float64) -> None:
         now = self.get_clock().now().nanoseconds
@@ -386,6 +401,7 @@ class PiezoStageNode(Node):
         r, f = self._runner, self._filter
         u = r.stage.u
         values = {'joints': len(self._joints), 'ticks': self._ticks, 'samples': self._samples,
+                  'applied_published': self._applied_published,
                   'late_ticks': self._late_ticks, 'rejected_commands': f.rejected,
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
