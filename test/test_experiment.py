@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -319,3 +320,51 @@ def test_the_bag_is_closed_only_once_the_recorder_has_what_the_stage_published(t
                        r"published within 0.2 s .*'/joint_states': '3000 of 5200', "
                        r"'/applied_commands': '3000 of 4001'"):
         stuck._wait_recorded(stuck.stage, stuck.recorder, _Names())
+
+
+def test_a_bag_missing_what_the_recorder_counted_lost_is_refused_or_flagged(
+        one_cycle_bag, tmp_path):
+    """The recorder's count of what never arrived reaches the readers: the report refuses a
+    bag whose timeline or samples have holes (its replay and numbers would be wrong without
+    a word), and identification says so and falls back to the voltages in joint_states."""
+    from piezo_ros.core.bag import BagError
+    from piezo_ros.core.identify.data import read_bag
+
+    with open(bag_files(one_cycle_bag)[0], 'rb') as stream:
+        records = {r.name: r.metadata for r in make_reader(stream).iter_metadata()}
+    # the experiment's own bag: counted, and nothing lost
+    assert {k: v for k, v in json.loads(
+        records['piezo_recorder_losses']['sent_but_never_received']).items() if v} == {}
+    holed, dropped = tmp_path / 'holed', {'/joint_states': 0, '/applied_commands': 0}
+    with BagWriter(holed) as out, open(bag_files(one_cycle_bag)[0], 'rb') as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        for channel in summary.channels.values():
+            schema = summary.schemas[channel.schema_id]
+            out.add_topic(channel.topic, schema.name, schema.data.decode(),
+                          channel.metadata.get('offered_qos_profiles', ''),
+                          channel.metadata.get('topic_type_hash', ''))
+        seen = dict.fromkeys(dropped, 0)
+        for _schema, channel, message in reader.iter_messages():
+            topic = channel.topic
+            if topic in seen:
+                seen[topic] += 1
+                if 100 <= seen[topic] < 100 + (7 if topic == '/joint_states' else 3):
+                    dropped[topic] += 1  # what a KEEP_LAST history overwrote
+                    continue
+            out.write(topic, message.data, message.log_time)
+        for record in reader.iter_metadata():
+            out.add_metadata(record.name, record.metadata if record.name !=
+                             'piezo_recorder_losses' else {
+                                 'sent_but_never_received': json.dumps(dropped),
+                                 'not_counted_for_a_while': '[]'})
+    states = read_joint_states(holed, 'joint_states')
+    assert (states.lost, read_joint_states(holed, 'applied_commands').lost) == (7, 3)
+    with pytest.raises(BagError, match=r"the recorder counted messages sent and never "
+                       r"received: \{'/joint_states': 7, '/applied_commands': 3\}"):
+        load_experiment(holed)
+    warnings: list[str] = []
+    (record,) = read_bag(holed, warn=warnings.append)
+    assert 'counted 7 joint_states samples sent and never received' in warnings[0]
+    assert 'applied_commands cannot be replayed exactly: the recorder counted 3' in warnings[1]
+    assert record.displacement.size == states.stamps_ns.size

@@ -87,7 +87,12 @@ def load_experiments(bag: str | Path) -> list[Experiment]:
     waveform = Waveform.from_parameters(nodes[names.WAVEFORM_NODE])
     stage = nodes[names.STAGE_NODE]
     states = read_joint_states(bag, names.JOINT_STATES)
-    events = timeline(read_joint_states(bag, names.APPLIED_COMMANDS))
+    applied = read_joint_states(bag, names.APPLIED_COMMANDS)
+    lost = {t.topic: t.lost for t in (states, applied) if t.lost}
+    if lost:  # the replay needs every command, and the numbers every sample
+        raise BagError(f'{bag}: the recorder counted messages sent and never received: '
+                       f'{lost}; record the experiment again (on a less loaded host)')
+    events = timeline(applied)
     try:
         params = joint_params(stage, list(states.names))
         twin = replay(params, events, states.stamps_ns)

@@ -1,6 +1,7 @@
 """Read a bag's numeric topics back as numpy arrays (times, values)."""
 from __future__ import annotations
 
+import json
 import re
 import struct
 from dataclasses import dataclass
@@ -119,6 +120,8 @@ class JointStates:
     """A sensor_msgs/JointState topic: header stamps [ns] and one row per message.
 
     Attributes:
+        lost: Messages of the topic the recorder counted as sent and never received (the
+            bag lacks them; see `recorder_losses`).
         names: Joint names (of the first message; every message must have the same).
         stamps_ns: header.stamp of each message, in log-time order.
         position, velocity, effort: (messages, joints); a message with an empty field has
@@ -131,6 +134,28 @@ class JointStates:
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
+    lost: int = 0
+
+
+def recorder_losses(bag: str | Path) -> dict[str, int]:
+    """Per topic, the messages piezo_recorder counted as sent by their publisher and never
+    received (its `piezo_recorder_losses` metadata record, written on close); {} for a bag
+    without that record.
+
+    Raises:
+        BagError: If a file cannot be read.
+    """
+    losses: dict[str, int] = {}
+    for path in bag_files(bag):
+        try:
+            with open(path, 'rb') as stream:
+                for record in make_reader(stream).iter_metadata():
+                    if record.name == 'piezo_recorder_losses':
+                        losses.update(json.loads(record.metadata['sent_but_never_received']))
+        except Exception as exc:  # McapError, a cut file, a damaged record ...
+            raise BagError(f'{path} cannot be read ({type(exc).__name__}: {exc}); run '
+                           'piezo_bag_recover on the bag to keep what is intact') from exc
+    return losses
 
 
 def read_joint_states(bag: str | Path, topic: str = 'joint_states') -> JointStates:
@@ -158,7 +183,7 @@ def read_joint_states(bag: str | Path, topic: str = 'joint_states') -> JointStat
     fields = [np.array([a[i] if a[i].size == n else np.full(n, np.nan) for _, _, a in rows])
               .reshape(len(rows), n) for i in range(3)]
     return JointStates(name, tuple(joints), np.array([r[1] for r in rows], dtype=np.int64),
-                       *fields)
+                       *fields, lost=recorder_losses(bag).get(name, 0))
 
 
 def _messages(bag: str | Path, topic: str):

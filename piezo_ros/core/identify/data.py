@@ -130,6 +130,9 @@ def read_bag(path: str | Path, joint: str | None = None,
     joints = list(states.names)
     if joint is not None and joint not in joints:
         raise InputError(f'{path}: no joint {joint!r} (the bag has {", ".join(joints)})')
+    if states.lost:
+        warn(f'{path}: the recorder counted {states.lost} joint_states samples sent and never '
+             'received; fitting the samples it has')
     t_ns = states.stamps_ns
     dt, index = _check_grid(f'{path} joint_states', (t_ns - t_ns[0]) * 1e-9)
     events = _events(path, states, warn)
@@ -165,8 +168,10 @@ def _events(path: Path, states: JointStates, warn) -> tuple[np.ndarray, np.ndarr
     first = states.stamps_ns[0]
     before = np.flatnonzero(rest & (applied.stamps_ns <= first))
     later = np.flatnonzero(rest & (applied.stamps_ns > first))
-    if applied.names != states.names or not before.size or later.size:
-        why = ('its joints differ from joint_states' if applied.names != states.names else
+    if applied.lost or applied.names != states.names or not before.size or later.size:
+        why = (f'the recorder counted {applied.lost} of its messages sent and never received'
+               if applied.lost else
+               'its joints differ from joint_states' if applied.names != states.names else
                'the stage was reset during the recording' if later.size else
                'no return to rest before the first sample (the recording started late, or '
                'the history was longer than the topic keeps)')
