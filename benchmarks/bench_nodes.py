@@ -18,6 +18,7 @@ from std_srvs.srv import Trigger
 
 from benchmarks.common import QUICK, write_table
 from benchmarks.procs import Probe, cpu_seconds, rss_kib, start, stop
+from piezo_ros.core.bag.reader import recorder_losses
 from piezo_ros.nodes.spin import RCLError
 
 WINDOW_S = 2.0 if QUICK else 10.0
@@ -193,12 +194,15 @@ def flood(priority: int, rate_hz: float = 10_000.0) -> list:
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     recorded = {t['topic_metadata']['name']: t['message_count']
                 for t in meta['topics_with_message_count']}
+    lost = recorder_losses(bag)
     span = last['stamp'] - first['stamp']
     return [_scheduling(priority), f'{(last["ticks"] - first["ticks"]) / (span * 1000.0):.4f}',
             int(last['late_ticks'] - first['late_ticks']),
             f'{(first["stamp"] - first["model_time_s"]) * 1e3:.3f}',
             f'{(last["stamp"] - last["model_time_s"]) * 1e3:.3f}',
-            n, recorded.get('/voltage', 0), refused, f'{(rss1 - rss0) / 1024:+.1f}']
+            n, recorded.get('/voltage', 0), refused, f'{(rss1 - rss0) / 1024:+.1f}',
+            ', '.join(f'{t}: {k}' for t, k in sorted(lost.items()) if k) or 'none',
+            recorder.returncode]
 
 
 def joints_table() -> None:
@@ -252,13 +256,16 @@ def main() -> None:
                 ['stage scheduling', 'fraction of ticks', 'late ticks (caught up)',
                  'clock - model time: before [ms]', 'after [ms]', 'commands sent',
                  'commands recorded', 'publishes refused, then retried',
-                 'stage memory growth [MiB]'],
+                 'stage memory growth [MiB]', 'recorder: counted never received',
+                 'recorder exit status'],
                 [flood(PRIORITY), flood(0)],
                 'Stage, recorder (all topics) and the flooding publisher are three processes on '
                 'this machine. Fraction of ticks: the stage\'s own tick count over clock time. '
                 'The flooding publisher is KEEP_ALL: when a reader stalls for 100 ms, Fast DDS '
                 'refuses a publish; the same command is then sent again after a 1 ms spin. '
-                'Target (issue 6): >= 0.99 of ticks, no loss, flat memory.')
+                'Counted never received: what the stage\'s KEEP_LAST outputs overwrote while '
+                'the recorder was behind, by the gaps in their sequence numbers (exit status '
+                '1 then). Target (issue 6): >= 0.99 of ticks, no loss, flat memory.')
 
 
 if __name__ == '__main__':
