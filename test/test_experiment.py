@@ -310,7 +310,7 @@ class _Names:
 
 def test_the_bag_is_closed_only_once_the_recorder_has_what_the_stage_published(tmp_path):
     """Closing while the recorder is behind lost what the stage's writers still held (a bag
-    kept 1001 of 2403 applied commands, and the experiment said it succeeded)."""
+    kept 1001 of about 2400 applied commands, and the experiment said it succeeded)."""
     run = _Lagging(tmp_path, reaches=5200)
     run._wait_recorded(run.stage, run.recorder, _Names())
     assert run.spins == 6  # 5200 samples: the sixth report reaches them

@@ -137,7 +137,7 @@ class ExperimentRun:
         """Until the recorder has taken every sample and applied command the stage had
         published at the end, by their sequence numbers. On a loaded host the recorder can
         be seconds behind, with the rest still held by the stage's DDS writers: closing the
-        bag then would lose them (a bag once kept 1001 of 2403 applied commands)."""
+        bag then would lose them (a bag once kept 1001 of about 2400 applied commands)."""
         seen = len(stage)
         self._wait(lambda: len(stage) > seen, 'the stage\'s diagnostics after the tail')
         want = {node.resolve_topic_name(names.JOINT_STATES): int(stage[-1]['samples']),
