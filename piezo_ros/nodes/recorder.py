@@ -114,8 +114,8 @@ class RecorderNode(Node):
         self._copies: dict[str, CopyFilter] = {}
         self._skipped: set[str] = set()
         self._received: dict[str, int] = {}
-        # gaps in the sequence numbers of a topic's one publisher; not counted (None) once
-        # a topic has had several (see core/bag/sequence.py)
+        # gaps in the sequence numbers of a topic's one publisher; not counted (None) while
+        # it has several (see core/bag/sequence.py)
         self._gaps: dict[str, SequenceGaps | None] = {}
         self._writer_of: dict[str, tuple] = {}
         self._lost_earlier: dict[str, int] = {}
@@ -284,6 +284,8 @@ class RecorderNode(Node):
                                str(publishers[0].topic_type_hash))
         self._received[topic] = 0
         self._gaps[topic] = SequenceGaps() if len(publishers) == 1 else None
+        if len(publishers) > 1:
+            self._uncounted.add(topic)
         self._writer_of[topic] = tuple(publishers[0].endpoint_gid)
         self._subs[topic] = self._reader(topic, msg_class, qos)
         if qos.reliability == ReliabilityPolicy.RELIABLE:
