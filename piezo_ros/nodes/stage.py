@@ -87,11 +87,12 @@ READ_ONLY = (
 # commands queued while the executor is held up (a 10 kHz flood meeting a 100 ms host
 # stall): each is applied, none dropped by the reader's history
 COMMAND_DEPTH = 1000
-# the per-tick outputs keep up to a second at 1 kHz for a reliable reader that falls behind
-# (a recorder waiting for its disk), within about 8 MiB: at rclpy's usual depth of 10 such a
-# reader lost 48 000 of 70 000 samples in the 10 kHz flood test. Memory is only taken while
-# a reader is behind: what every reader has acknowledged is let go.
-STATE_HISTORY_BYTES, STATE_DEPTH_MAX = 8 << 20, 1000
+# the per-tick outputs keep up to a tenth of a second at 1 kHz for a reliable reader that
+# falls behind (a recorder waiting for its disk), within about 8 MiB; rclpy's usual 10 is
+# 10 ms. Deeper costs ticks: with 1000 and a reliable reader of `displacement` in another
+# process, the stage was late on 11-12 ticks in 10 s, against 0-1 with 10 or 100. What a
+# reader misses beyond it, the recorder counts (nodes/recorder.py).
+STATE_HISTORY_BYTES, STATE_DEPTH_MAX = 8 << 20, 100
 
 
 def state_depth(joints: int) -> int:

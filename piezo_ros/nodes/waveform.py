@@ -56,8 +56,9 @@ class WaveformNode(Node):
         values = declare(self, PARAMETERS)
         declare(self, [REALTIME])
         self._waveform, rate_hz = _check(values)
-        # a second at 1 kHz for a reliable reader behind (a recorder): see stage.py
-        self._pub = self.create_publisher(Float64, names.VOLTAGE, 1000)
+        # a tenth of a second at 1 kHz for a reliable reader behind (a recorder): see
+        # nodes/stage.py
+        self._pub = self.create_publisher(Float64, names.VOLTAGE, 100)
         self._pub_done = self.create_publisher(Bool, names.WAVEFORM_DONE, DONE_QOS)
         self.create_service(Trigger, names.START, self._on_start)
         self.create_service(Trigger, names.STOP, self._on_stop)
