@@ -85,7 +85,7 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     applied and recorded (their publisher is KEEP_ALL, held back by the recorder). The
     stage's own outputs are KEEP_LAST: on two cores the recorder cannot always take them
     too (about 22 000 messages a second among three processes), and what their histories
-    overwrote is counted exactly and fails the recording. Before, 48 000 of 70 000 samples
+    overwrote is counted exactly and fails the recording. Before, 48 000 of about 72 000 samples
     went missing with exit status 0."""
     bag, rate, seconds = tmp_path / 'flood', 10_000.0, 10.0
     stage = node_process('stage', log=tmp_path / 'stage.log')
