@@ -27,6 +27,16 @@ def read_log_times(bag: Path, topic: str) -> np.ndarray:
             topics=[topic], log_time_order=False)])
 
 
+def add_topics_of(reader, out: BagWriter) -> None:
+    """The topics of the bag an MCAP reader reads, added to out as they were."""
+    summary = reader.get_summary()
+    for channel in summary.channels.values():
+        schema = summary.schemas[channel.schema_id]
+        out.add_topic(channel.topic, schema.name, schema.data.decode(),
+                      channel.metadata.get('offered_qos_profiles', ''),
+                      channel.metadata.get('topic_type_hash', ''))
+
+
 @pytest.fixture(scope='module')
 def one_cycle_bag(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp('exp') / 'triangle_100V'
@@ -115,12 +125,7 @@ def test_a_recorder_stall_changes_no_number(one_cycle_bag, tmp_path):
     stalled = tmp_path / 'stalled'
     with BagWriter(stalled) as out, open(bag_files(one_cycle_bag)[0], 'rb') as stream:
         reader = make_reader(stream)
-        summary = reader.get_summary()
-        for channel in summary.channels.values():
-            schema = summary.schemas[channel.schema_id]
-            out.add_topic(channel.topic, schema.name, schema.data.decode(),
-                          channel.metadata.get('offered_qos_profiles', ''),
-                          channel.metadata.get('topic_type_hash', ''))
+        add_topics_of(reader, out)
         for record in reader.iter_metadata():
             out.add_metadata(record.name, record.metadata)
         skew = {'/joint_states': 0, '/applied_commands': 29_000_000}
@@ -338,12 +343,7 @@ def test_a_bag_missing_what_the_recorder_counted_lost_is_refused_or_flagged(
     holed, dropped = tmp_path / 'holed', {'/joint_states': 0, '/applied_commands': 0}
     with BagWriter(holed) as out, open(bag_files(one_cycle_bag)[0], 'rb') as stream:
         reader = make_reader(stream)
-        summary = reader.get_summary()
-        for channel in summary.channels.values():
-            schema = summary.schemas[channel.schema_id]
-            out.add_topic(channel.topic, schema.name, schema.data.decode(),
-                          channel.metadata.get('offered_qos_profiles', ''),
-                          channel.metadata.get('topic_type_hash', ''))
+        add_topics_of(reader, out)
         seen = dict.fromkeys(dropped, 0)
         for _schema, channel, message in reader.iter_messages():
             topic = channel.topic
