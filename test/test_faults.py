@@ -155,7 +155,9 @@ def test_stage_restart_resumes_from_rest_and_recording_continues(tmp_path):
             node = g.add(Node('driver', context=g.context))
             x: list[float] = []
             node.create_subscription(Float64, 'displacement', lambda m: x.append(m.data), 100)
-            pub = node.create_publisher(Float64, 'voltage', 10)
+            # KEEP_ALL: after the kill the recorder once took nothing for 0.43 s, and what a
+            # depth-10 publisher overwrote meanwhile it rightly counted as lost (exit 1)
+            pub = node.create_publisher(Float64, 'voltage', KEEP_ALL)
             x_ss = 0.9 * StageParams().d * 50.0 * 0.5
 
             def driven() -> bool:
