@@ -38,20 +38,33 @@ def voltages(n: int, seed: int = 5) -> np.ndarray:
                      np.repeat(rng.uniform(0.0, 100.0, n // 50 + 1), 50)[:n]], axis=1)
 
 
-@pytest.mark.parametrize('dt', [1e-4, 1e-3])
-def test_one_joint_equals_the_scalar_core(dt):
+FORMS = {'float': float, 'numpy scalar': np.float64, '0-d array': np.array,
+         'array of one': lambda value: np.array([value]), 'list of one': lambda value: [value]}
+
+
+@pytest.mark.parametrize('form', FORMS)
+@pytest.mark.parametrize('dt, p', [(1e-4, StageParams()), (1e-3, JOINTS[2])])
+def test_one_joint_equals_the_scalar_core(dt, p, form):
+    """simulate, and apply/advance with the voltage in each form a caller may hold it (the
+    stage takes one joint's floats by a path of its own)."""
     u = paper_triangle(90.0, dt, cycles=2)
-    want = scalar_trace(u, StageParams(), dt)
-    got = simulate(u, dt).displacement
-    stage = PiezoStage(dt=dt)
+    want = scalar_trace(u, p, dt)
+    got = simulate(u, dt, p).displacement
+    stage = PiezoStage(p, dt)
     stepped = []
-    for value in u:
-        stage.apply(value)
+    for value in u.tolist():
+        command = FORMS[form](value)
+        stage.apply(command)
         stepped.append(stage.x[0])
         stage.advance()
     peak = np.max(np.abs(want))
     assert np.max(np.abs(got - want)) <= 1e-13 * peak
     assert np.max(np.abs(np.array(stepped) - want)) <= 1e-13 * peak
+    held = stage.state
+    command = np.array([12.5])
+    stage.apply(command)
+    command[0] = 99.0  # the stage holds a copy, and a state taken before stays as it was
+    assert stage.u[0] == 12.5 and held.u[0] == u[-1] and held.z[0] != stage.z[0]
 
 
 def test_three_joints_equal_three_independent_references():

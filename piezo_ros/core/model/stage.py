@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from piezo_ros.core.model.discretize import JointZoh, Zoh
-from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
+from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis, hysteresis_update
 from piezo_ros.core.model.params import ParameterError, StageParams
 from piezo_ros.core.model.trace import BLOCK, CHUNK, block_response, joint_major
 
@@ -59,7 +59,8 @@ class PiezoStage:
     The voltages applied by `apply` act from that instant on: z jumps exactly
     (hysteresis is rate independent) and the force k (d u - z) + f_ext is held
     while `advance` moves [x, v] by the exact zero-order-hold solution. Every
-    operation works on all joints at once.
+    operation works on all joints at once. x, v, z and u are the stage's own arrays, which
+    a step may change in place: copy what you keep (or take `state`).
     """
 
     def __init__(self, params: Joints | None = None, dt: float = 1e-3,
@@ -125,6 +126,7 @@ class PiezoStage:
             self._has_f = bool(np.any(self._f))
             self._one = len(joints) == 1
             self._kd1, self._k1, self._f1 = (float(a[0]) for a in (self._kd, self._k, self._f))
+            self._bouc_wen1 = (float(alpha[0] * d[0]), float(beta[0]), float(gamma[0]))
             self._zohs = JointZoh(m, b, k)
             self._hysteresis = BoucWen(alpha * d, beta, gamma)
         self._dt = self._dt if dt is None else _check_dt(dt)
@@ -133,6 +135,13 @@ class PiezoStage:
 
     def apply(self, u: ArrayLike) -> None:
         """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
+        if self._one:
+            value = _one_value(u)
+            if value is not None:  # one joint: the closed form on floats, in place, 3x faster
+                self.z[0] = hysteresis_update(self.z.item(), value - self.u.item(),
+                                              *self._bouc_wen1)
+                self.u[0] = value
+                return
         u = np.array(u, float, ndmin=1)  # a copy: the caller's array stays the caller's
         if u.shape != self.u.shape:  # one for all (np.full: broadcast_to costs 3 us here)
             u = np.full(self.u.shape, u[0]) if u.shape == (1,) else \
@@ -273,6 +282,16 @@ def _matrices(c: Zoh) -> tuple[np.ndarray, np.ndarray] | None:
     if not isinstance(c.p00, float):
         return None
     return np.array([[c.p00, c.p01], [c.p10, c.p11]]), np.array([[c.g0], [c.g1]])
+
+
+def _one_value(u: ArrayLike) -> float | None:
+    """u as a float when it is one number (a float, or a numpy array or scalar of one
+    element), else None."""
+    if type(u) is float:
+        return u
+    if isinstance(u, (np.ndarray, np.floating)) and u.size == 1:
+        return float(u.item())
+    return None
 
 
 def _check_dt(dt: float) -> float:
