@@ -12,6 +12,7 @@ from reference import reference_held, reference_hysteresis
 from piezo_ros.core import ParameterError, PiezoStage, StageParams
 from piezo_ros.core.control import (InverseHysteresis, Pid, PidGains, RoundedTriangle,
                                     feedforward, monotonicity)
+from piezo_ros.core.control.servo import SensorModel, Servo
 
 TABLE1 = StageParams()
 MISMATCHED = TABLE1.with_values(alpha=TABLE1.alpha * 1.1, beta=TABLE1.beta * 0.8,
@@ -189,7 +190,46 @@ def test_the_pid_is_its_stated_law_step_by_step(gains):
     for j in range(2):
         want = _scalar_pid(gains, low[j], high[j], zip(target[:, j], y[:, j], dt, ff[:, j]))
         np.testing.assert_allclose(got[:, j], want, rtol=1e-12, atol=1e-12)
+        # a PID of this joint alone takes its path on floats: the same voltages to the bit
+        alone = Pid(gains, low[j:j + 1], high[j:j + 1])
+        one = [alone.update(target[k, j], y[k, j:j + 1], dt[k], ff[k, j:j + 1])[0]
+               for k in range(n)]
+        np.testing.assert_array_equal(one, got[:, j])
+        assert alone.saturated[0] == pid.saturated[j]
+        assert alone.integral[0] == pid.integral[j]
     assert np.any(got == low) and np.any(got == high)  # both limits were in play
+
+
+@pytest.mark.parametrize('with_feedforward', [True, False])
+def test_a_servo_of_one_joint_steps_as_that_joint_among_two(with_feedforward):
+    """One joint's servo runs on floats, two joints' on arrays: the same voltages to
+    round-off (the hysteresis's closed forms differ in their last bits), targets in and out
+    of reach, a lagging sensor (noise would differ: two joints draw twice as many numbers),
+    uneven periods."""
+    compensator = MISMATCHED.with_values(f_ext=0.02)
+    other = compensator.with_values(alpha=0.3)
+    sensor = SensorModel(bandwidth_hz=300.0)
+    gains = PidGains(kp=2e6, ki=1e8, kd=20.0, slew_v_per_s=2e4)
+
+    def servo(joints):
+        n = len(joints)
+        return Servo(joints, gains, np.full(n, -15.0), np.full(n, 95.0), 1e-3,
+                     with_feedforward, sensor)
+    one, two = servo([compensator]), servo([compensator, other])
+    stage = PiezoStage(TABLE1.with_values(alpha=0.41), 1e-3)
+    one.engage(stage.u, stage.x)
+    two.engage(np.r_[stage.u, 0.0], np.r_[stage.x, 0.0])
+    targets = np.r_[np.full(300, 20e-6), np.full(300, 90e-6), np.full(200, -8e-6),
+                    40e-6 + 30e-6 * np.sin(np.arange(600) * 0.01)]
+    for k, target in enumerate(targets):
+        one.target[:], two.target[:] = target, target
+        dt = 1e-3 if k % 7 else 1.3e-3
+        u = one.step(stage.x, dt)
+        assert two.step(np.r_[stage.x, 0.0], dt)[0] == pytest.approx(u[0], rel=1e-9, abs=1e-9)
+        stage.apply(u)
+        stage.advance()
+    assert one.targets_clamped == two.targets_clamped > 0
+    assert one.inverse.iterations == two.inverse.iterations or not with_feedforward
 
 
 def test_switching_to_the_pid_is_bumpless():

@@ -73,11 +73,13 @@ class InverseHysteresis:
         """d u - z(u) if the voltage went from the current one to u."""
         u = np.asarray(u, float)
         if self._one is not None and u.size == 1:  # one joint: floats, as in solve
-            d, ad, beta, gamma, _ = self._one
-            v = u.item()
-            return np.array([d * v - hysteresis_update(self.z.item(), v - self.u.item(), ad,
-                                                       beta, gamma)])
+            return np.array([self.output_one(u.item())])
         return self._d * u - self._model.update(self.z, u - self.u)
+
+    def output_one(self, u: float) -> float:
+        """`output` of a one-joint inverse, on floats."""
+        d, ad, beta, gamma, _ = self._one
+        return d * u - hysteresis_update(self.z.item(), u - self.u.item(), ad, beta, gamma)
 
     def solve(self, y: np.ndarray) -> np.ndarray:
         """The voltages that would bring d u - z(u) to y [m] from the current state.
@@ -88,9 +90,7 @@ class InverseHysteresis:
         """
         y = self._per_joint(y)
         if self._one is not None:  # one joint: the same steps on floats, 10x faster
-            u, i = self._solve_one(float(y[0]))
-            self.iterations = max(self.iterations, i)
-            return np.array([u])
+            return np.array([self.solve_one(float(y[0]))])
         gap = y - (self._d * self.u - self.z)  # g(u_prev) = -gap; g increases with slope s
         # the root lies between u + gap / d and u + gap / s_min (same side as gap)
         near, far = self.u + gap / self._d, self.u + gap / self._slope_min
@@ -118,11 +118,11 @@ class InverseHysteresis:
         self.iterations = max(self.iterations, i)
         return u
 
-    def _solve_one(self, y: float) -> tuple[float, int]:
-        """`solve` for one joint, step for step (the model's one-joint update is this
-        scalar closed form too)."""
+    def solve_one(self, y: float) -> float:
+        """`solve` for a one-joint inverse, step for step on floats (the model's one-joint
+        update is this scalar closed form too)."""
         d, ad, beta, gamma, slope_min = self._one
-        u_prev, z_prev = float(self.u[0]), float(self.z[0])
+        u_prev, z_prev = self.u.item(), self.z.item()
         gap = y - (d * u_prev - z_prev)
         near, far = u_prev + gap / d, u_prev + gap / slope_min
         lo, hi = min(near, far), max(near, far)
@@ -131,7 +131,8 @@ class InverseHysteresis:
             z_new = hysteresis_update(z_prev, u - u_prev, ad, beta, gamma)
             g = (d * u - z_new) - y
             if g == 0.0:  # exactly there: keep it
-                return u, i
+                self.iterations = max(self.iterations, i)
+                return u
             if g < 0.0:
                 lo = u
             else:
@@ -141,7 +142,8 @@ class InverseHysteresis:
             newton = u - g / (slope if slope > 0.0 else d)
             nxt = newton if lo < newton < hi else 0.5 * (lo + hi)
             if abs(nxt - u) <= self._tolerance * (1.0 + abs(u)):
-                return nxt, i
+                self.iterations = max(self.iterations, i)
+                return nxt
             u = nxt
         raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
                               f'iterations (residual {abs(g):.3g} m)')
@@ -149,8 +151,17 @@ class InverseHysteresis:
     def apply(self, u: np.ndarray) -> None:
         """Move the compensator's state with the voltages actually applied."""
         u = self._per_joint(u)
+        if self._one is not None:
+            self.apply_one(u.item())
+            return
         self.z = self._model.update(self.z, u - self.u)
         self.u = u.copy()
+
+    def apply_one(self, u: float) -> None:
+        """`apply` for a one-joint inverse, on floats (its arrays written in place)."""
+        _, ad, beta, gamma, _ = self._one
+        self.z[0] = hysteresis_update(self.z.item(), u - self.u.item(), ad, beta, gamma)
+        self.u[0] = u
 
     def _per_joint(self, values) -> np.ndarray:
         """values as one per joint (one for all is spread; broadcast_to costs 3 us, so only

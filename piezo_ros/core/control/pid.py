@@ -61,6 +61,7 @@ class Pid:
         self._last_measurement: np.ndarray | None = None
         self.u = np.zeros(n)
         self.saturated = np.zeros(n, bool)
+        self._one = n == 1
 
     def track(self, u: np.ndarray, feedforward: np.ndarray | float = 0.0,
               error: np.ndarray | float = 0.0) -> None:
@@ -75,6 +76,9 @@ class Pid:
                feedforward: np.ndarray | float = 0.0) -> np.ndarray:
         """The voltages for the next period (few numpy calls: on one joint, each costs more
         than its arithmetic)."""
+        if self._one:
+            return np.array([self.update_one(one_value(target), one_value(measurement), dt_s,
+                                             one_value(feedforward))])
         g = self.gains
         error = np.asarray(target, float) - measurement
         if self._last_measurement is not None and g.kd:
@@ -101,3 +105,42 @@ class Pid:
         self.saturated = u != raw
         self.u = u
         return u.copy()
+
+    def update_one(self, target: float, measurement: float, dt_s: float,
+                   feedforward: float = 0.0) -> float:
+        """`update` of a one-joint PID on floats: the same arithmetic in the same order, so
+        the same voltage to the bit, at a fraction of the cost (the state stays in its
+        arrays, written in place)."""
+        g = self.gains
+        error = target - measurement
+        last = self._last_measurement
+        if last is not None and g.kd:
+            rate = -(measurement - last.item()) / dt_s
+            alpha = dt_s / (g.derivative_filter_s + dt_s)
+            derivative = self._derivative.item()
+            self._derivative[0] = derivative + alpha * (g.kd * rate - derivative)
+        if last is None:
+            self._last_measurement = np.array([measurement])
+        else:
+            last[0] = measurement
+        candidate = self.integral.item() + g.ki * error * dt_s
+        raw = g.kp * error
+        raw += feedforward
+        raw += candidate
+        if g.kd:
+            raw += self._derivative.item()
+        u = min(max(raw, self.voltage_min.item()), self.voltage_max.item())
+        if math.isfinite(g.slew_v_per_s):
+            step = g.slew_v_per_s * dt_s
+            previous = self.u.item()
+            u = min(max(u, previous - step), previous + step)
+        if not (raw - u) * error > 0.0:  # held at a limit the error pushes against
+            self.integral[0] = candidate
+        self.saturated[0] = u != raw
+        self.u[0] = u
+        return u
+
+
+def one_value(value: np.ndarray | float) -> float:
+    """One number (a float, or an array of one element) as a float."""
+    return value if type(value) is float else float(np.asarray(value).item())

@@ -99,6 +99,8 @@ class Servo:
         self.reading = np.zeros(len(self.compensator))
         # the quasi-static displacement is d u - z + f_ext / k
         self._offset = np.array([p.f_ext / p.k for p in self.compensator])
+        self._one = (self._offset.item(), self.voltage_min.item(), self.voltage_max.item()) \
+            if self._offset.size == 1 else None
 
     def engage(self, u: np.ndarray, x: np.ndarray) -> None:
         """Take over from voltages u at true positions x, without a jump: the compensator
@@ -113,10 +115,29 @@ class Servo:
         """The voltages for the next step, from the true positions x now (dt_s: the time
         since the last step, when it is not the servo's period)."""
         self.reading = self.sensor.read(x)
+        if self._one is not None:
+            return np.array([self._step_one(self.dt_s if dt_s is None else dt_s)])
         target = self._reachable(self.target)
         ff = self._feedforward(target) if self.feedforward else 0.0
         u = self.pid.update(target, self.reading, self.dt_s if dt_s is None else dt_s, ff)
         self.inverse.apply(u)
+        return u
+
+    def _step_one(self, dt_s: float) -> float:
+        """`step` of a one-joint servo on floats: the same arithmetic as the arrays' path,
+        in the same order, at a fraction of the cost."""
+        offset, voltage_min, voltage_max = self._one
+        inverse = self.inverse
+        lo = inverse.output_one(voltage_min) + offset
+        hi = inverse.output_one(voltage_max) + offset
+        target = self.target.item()
+        reachable = min(max(target, lo), hi)
+        if reachable != target:
+            self.targets_clamped += 1
+        ff = min(max(inverse.solve_one(reachable - offset), voltage_min), voltage_max) \
+            if self.feedforward else 0.0
+        u = self.pid.update_one(reachable, self.reading.item(), dt_s, ff)
+        inverse.apply_one(u)
         return u
 
     def _feedforward(self, target: np.ndarray) -> np.ndarray:
