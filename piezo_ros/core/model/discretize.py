@@ -74,8 +74,8 @@ class JointZoh:
     """
 
     def __init__(self, m: np.ndarray, b: np.ndarray, k: np.ndarray) -> None:
-        mbk = np.stack([np.asarray(m, float), np.asarray(b, float), np.asarray(k, float)], 1)
-        if np.all(mbk == mbk[0]):  # the usual case, without np.unique's sort
+        mbk = np.array((m, b, k), float).T
+        if len(mbk) == 1 or (mbk == mbk[0]).all():  # the usual case, without np.unique's sort
             self.groups, self._inverse = mbk[:1], np.zeros(len(mbk), np.int64)
             return
         self.groups, self._inverse = np.unique(mbk, axis=0, return_inverse=True)

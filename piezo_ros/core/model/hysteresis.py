@@ -111,9 +111,9 @@ class BoucWen:
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
             self._y_inf_towards = self.alpha_d / self._c_towards
             self._y_inf_away = self.alpha_d / self._c_away
-        self._fast = bool(np.all(self._c_towards > 0.0) and np.all(self._c_away > 0.0)
-                          and np.all(np.isfinite(self._y_inf_towards))
-                          and np.all(np.isfinite(self._y_inf_away)))
+        self._fast = bool((self._c_towards > 0.0).all() and (self._c_away > 0.0).all()
+                          and np.isfinite(self._y_inf_towards).all()
+                          and np.isfinite(self._y_inf_away).all())
         self._minus_c_away, self._minus_c_towards = -self._c_away, -self._c_towards
         self._beta, self._gamma = beta, gamma
         self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
@@ -174,8 +174,8 @@ class BoucWen:
         joints, n = rows.shape
         if n == 0:
             return np.empty((0, joints))
-        u0 = np.broadcast_to(np.asarray(u0, float), (joints,))
-        z0 = np.broadcast_to(np.asarray(state0, float), (joints,))
+        u0 = _spread(np.asarray(u0, float), (joints,))
+        z0 = _spread(np.asarray(state0, float), (joints,))
         flat = rows.reshape(-1)
         start, heading = _segments(rows, u0)
         joint = start // n
@@ -206,7 +206,7 @@ class BoucWen:
                 z[j] = hysteresis_update(z[j], du, ad[i], beta[i], gamma[i])
             return z_start
         s, w = np.copysign(1.0, increment), np.abs(increment)  # w = 0 keeps z exactly
-        ct, ca, yt, ya = (np.broadcast_to(a, z0.shape) for a in (
+        ct, ca, yt, ya = (_spread(a, z0.shape) for a in (
             self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away))
         e_towards, e_away = np.expm1(-ct[joint] * w), np.expm1(-ca[joint] * w)
         if z0.size == 1:
@@ -244,6 +244,11 @@ class BoucWen:
         return z_start
 
 
+def _spread(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """a broadcast to shape; a itself where it has that shape (broadcast_to costs 3 us)."""
+    return a if a.shape == shape else np.broadcast_to(a, shape)
+
+
 def _segments(rows: np.ndarray, u0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Where each segment starts (flat index into rows) and its direction (+1, -1, 0 held):
     at each joint's first sample and wherever the sign of the increment changes."""
@@ -276,7 +281,7 @@ class _Segments:
         """The segments of flat (the joints' samples, joint-major) that begin at start, of
         joint, in direction s, from z_a at the voltage u_a before their first sample."""
         joints = int(joint[-1]) + 1  # every joint's first sample starts a segment
-        self._alpha_d, self._c_towards, self._c_away = (np.broadcast_to(a, (joints,)) for a in (
+        self._alpha_d, self._c_towards, self._c_away = (_spread(a, (joints,)) for a in (
             model.alpha_d, model._c_towards, model._c_away))
         self.start, self.u_a, self.z_a = start, u_a, z_a
         self.joint, self.s = joint, s
