@@ -63,17 +63,18 @@ def adaptive(u: np.ndarray, dt: float, method: str, rtol: float | None = None) -
 
 
 def timed(fn, *args) -> tuple[np.ndarray, float]:
-    """Result and best wall time of up to 200 runs, fewer once 0.5 s have been spent, after
-    one run not timed: a first call's imports are not the method's cost (they made this
-    model's first row 600-900 ms, against 1.4-2.2 ms in the next)."""
+    """Result and best wall time of 3 to 200 runs (no more once 0.5 s have been spent),
+    after one run not timed: a first call's imports are not the method's cost (they made
+    this model's first row 600-900 ms, against 1.4-2.2 ms in the next). At least three for
+    every method, so that a slow one's time is a best of several too, as this model's is."""
     fn(*args)
     best, spent = float('inf'), 0.0
-    for _ in range(200):
+    for run in range(200):
         start = time.perf_counter()
         result = fn(*args)
         elapsed = time.perf_counter() - start
         best, spent = min(best, elapsed), spent + elapsed
-        if spent > 0.5:
+        if spent > 0.5 and run >= 2:
             break
     return result, best
 
@@ -104,8 +105,8 @@ def accuracy() -> None:
                  'time / this model'], rows,
                 'Error against LSODA at rtol 1e-11 on the same held input (test/reference.py). '
                 'Euler, RK4 and solve_ivp can only take a sampled input as a ramp over the step. '
-                'Wall time: best of up to 200 runs (fewer once 0.5 s are spent) after one not '
-                'timed. Targets: this '
+                'Wall time: best of 3 to 200 runs (no more once 0.5 s are spent) after one '
+                'not timed. Targets: this '
                 'model <= 1e-6 of peak at every dt, >= 1000x faster than Radau at rtol 1e-8.')
 
 
