@@ -63,11 +63,10 @@ def adaptive(u: np.ndarray, dt: float, method: str, rtol: float | None = None) -
 
 
 def timed(fn, *args) -> tuple[np.ndarray, float]:
-    """Result and best wall time of 3 to 200 runs (no more once 0.5 s have been spent),
-    after one run not timed: a first call's imports are not the method's cost (they made
-    this model's first row 600-900 ms, against 1.4-2.2 ms in the next). At least three for
-    every method, so that a slow one's time is a best of several too, as this model's is."""
-    fn(*args)
+    """Result and best wall time of 3 to 200 runs (no more once 0.5 s have been spent). A
+    first call's imports are in the first run only, which the best of three leaves out
+    (they made this model's first row 600-900 ms, against 1.4-2.2 ms in the next); and a
+    slow method's time is a best of several too, as this model's is."""
     best, spent = float('inf'), 0.0
     for run in range(200):
         start = time.perf_counter()
@@ -105,9 +104,9 @@ def accuracy() -> None:
                  'time / this model'], rows,
                 'Error against LSODA at rtol 1e-11 on the same held input (test/reference.py). '
                 'Euler, RK4 and solve_ivp can only take a sampled input as a ramp over the step. '
-                'Wall time: best of 3 to 200 runs (no more once 0.5 s are spent) after one '
-                'not timed. Targets: this '
-                'model <= 1e-6 of peak at every dt, >= 1000x faster than Radau at rtol 1e-8.')
+                'Wall time: best of 3 to 200 runs (no more once 0.5 s are spent). Targets: '
+                'this model <= 1e-6 of peak at every dt, >= 1000x faster than Radau at rtol '
+                '1e-8.')
 
 
 def step_cost() -> None:
