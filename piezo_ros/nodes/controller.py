@@ -215,7 +215,7 @@ def _unfit(joints: list[str], values: np.ndarray, field: str) -> str:
         return 'no joint names'
     if values.size != len(joints):
         return f'{values.size} {field} value(s) for {len(joints)} joint(s)'
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         return f'a non-finite {field}'
     return ''
 
