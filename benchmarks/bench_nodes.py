@@ -58,7 +58,9 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
     try:
         probe.count_arrivals(msg_type, topic, qos, received)
         diag = _diagnostics(probe)
-        probe.spin_until(lambda: len(received) > 10 and len(diag) > 1, 30.0, 'the stage')
+        # one diagnostics message before the window is what the counts start from (they
+        # come at 1 Hz: waiting for a second one cost a second a row)
+        probe.spin_until(lambda: len(received) > 10 and len(diag) > 0, 30.0, 'the stage')
         first = len(diag)
         floor = start_floor(rate_hz, priority)  # the same window, the same machine stalls
         t_start = time.monotonic_ns()
