@@ -7,7 +7,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 
-class PiController(Node):
+class PiController(Node):  # any rclpy node class, created as usual
     """Volts from the position error: kp e + ki (integral of e), on the samples' stamps."""
 
     def __init__(self, target_m: float, kp: float = 4e6, ki: float = 3e8) -> None:
