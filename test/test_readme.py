@@ -1,7 +1,8 @@
 """The README's Python is what runs: its library example as written, its plugin example as
-the file the suite runs."""
+the file the suite runs; and every piezo_ros name it gives exists."""
 from __future__ import annotations
 
+import importlib
 import re
 from pathlib import Path
 
@@ -26,3 +27,22 @@ def test_the_library_example_runs_as_written():
 def test_the_plugin_example_is_the_example_the_suite_runs():
     example = (ROOT / 'examples' / 'test_pi_controller.py').read_text()
     assert python_blocks()[1] in example
+
+
+def test_every_piezo_ros_name_the_readme_gives_exists():
+    missing = []
+    for name in sorted(set(re.findall(r'piezo_ros(?:\.[A-Za-z_]\w*)+',
+                                      (ROOT / 'README.md').read_text()))):
+        parts = name.split('.')
+        for i in range(len(parts), 0, -1):  # the longest module, then attributes
+            try:
+                obj = importlib.import_module('.'.join(parts[:i]))
+                break
+            except ImportError:
+                continue
+        for part in parts[i:]:
+            if not hasattr(obj, part):
+                missing.append(name)
+                break
+            obj = getattr(obj, part)
+    assert not missing
