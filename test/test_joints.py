@@ -45,21 +45,24 @@ FORMS = {'float': float, 'numpy scalar': np.float64, '0-d array': np.array,
 @pytest.mark.parametrize('form', FORMS)
 @pytest.mark.parametrize('dt, p', [(1e-4, StageParams()), (1e-3, JOINTS[2])])
 def test_one_joint_equals_the_scalar_core(dt, p, form):
-    """simulate, and apply/advance with the voltage in each form a caller may hold it (the
-    stage takes one joint's floats by a path of its own)."""
+    """simulate, apply/advance and step with the voltage in each form a caller may hold it
+    (the stage takes one joint's floats by a path of its own)."""
     u = paper_triangle(90.0, dt, cycles=2)
     want = scalar_trace(u, p, dt)
     got = simulate(u, dt, p).displacement
-    stage = PiezoStage(p, dt)
-    stepped = []
+    stage, other = PiezoStage(p, dt), PiezoStage(p, dt)
+    stepped, by_step = [], []
     for value in u.tolist():
         command = FORMS[form](value)
         stage.apply(command)
         stepped.append(stage.x[0])
         stage.advance()
+        by_step.append(other.x[0])
+        other.step(command)
     peak = np.max(np.abs(want))
     assert np.max(np.abs(got - want)) <= 1e-13 * peak
     assert np.max(np.abs(np.array(stepped) - want)) <= 1e-13 * peak
+    assert by_step == stepped and other.state == stage.state  # step = apply + advance
     held = stage.state
     command = np.array([12.5])
     stage.apply(command)

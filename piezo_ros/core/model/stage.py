@@ -139,9 +139,7 @@ class PiezoStage:
         if self._one:
             value = _one_value(u)
             if value is not None:  # one joint: the closed form on floats, in place, 3x faster
-                self.z[0] = hysteresis_update(self.z.item(), value - self.u.item(),
-                                              *self._bouc_wen1)
-                self.u[0] = value
+                self._apply_one(value)
                 return
         u = np.array(u, float, ndmin=1)  # a copy: the caller's array stays the caller's
         if u.shape != self.u.shape:  # one for all (np.full: broadcast_to costs 3 us here)
@@ -162,13 +160,22 @@ class PiezoStage:
         if duration_s > 0.0:
             self._advance(self._zohs.at(duration_s))
 
+    def _apply_one(self, u: float) -> float:
+        """`apply` of one joint on floats; returns the new z."""
+        z = hysteresis_update(self.z.item(), u - self.u.item(), *self._bouc_wen1)
+        self.z[0], self.u[0] = z, u
+        return z
+
+    def _advance_one(self, c: Zoh, u: float, z: float) -> None:
+        """`advance` of one joint on floats, with u and z as they are held."""
+        x, v = self.x.item(), self.v.item()
+        f = self._kd1 * u - self._k1 * z + self._f1
+        self.x[0] = c.p00 * x + c.p01 * v + c.g0 * f
+        self.v[0] = c.p10 * x + c.p11 * v + c.g1 * f
+
     def _advance(self, c: Zoh) -> None:
         if self._one:  # one joint: plain floats, 5x faster than numpy on 1-element arrays
-            x, v = self.x.item(), self.v.item()
-            f = self._kd1 * self.u.item() - self._k1 * self._hysteresis.output(
-                self.z).item() + self._f1
-            self.x[0] = c.p00 * x + c.p01 * v + c.g0 * f
-            self.v[0] = c.p10 * x + c.p11 * v + c.g1 * f
+            self._advance_one(c, self.u.item(), self._hysteresis.output(self.z).item())
             return
         f = self._kd * self.u
         f -= self._k * self._hysteresis.output(self.z)
@@ -219,6 +226,11 @@ class PiezoStage:
 
     def step(self, u: ArrayLike) -> np.ndarray:
         """Apply u, advance one step, and return the new displacements [m]."""
+        if self._one:
+            value = _one_value(u)
+            if value is not None:  # one joint: both on floats, u and z not read back
+                self._advance_one(self._zoh, value, self._apply_one(value))
+                return self.x
         self.apply(u)
         self._advance(self._zoh)
         return self.x
