@@ -77,8 +77,8 @@ class Pid:
         """The voltages for the next period (few numpy calls: on one joint, each costs more
         than its arithmetic)."""
         if self._one:
-            return np.array([self.update_one(one_value(target), one_value(measurement), dt_s,
-                                             one_value(feedforward))])
+            return np.array([self.update_one(_as_float(target), _as_float(measurement), dt_s,
+                                             _as_float(feedforward))])
         g = self.gains
         error = np.asarray(target, float) - measurement
         if self._last_measurement is not None and g.kd:
@@ -141,6 +141,6 @@ class Pid:
         return u
 
 
-def one_value(value: np.ndarray | float) -> float:
+def _as_float(value: np.ndarray | float) -> float:
     """One number (a float, or an array of one element) as a float."""
     return value if type(value) is float else float(np.asarray(value).item())
