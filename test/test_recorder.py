@@ -203,18 +203,23 @@ class RecorderProcess:
             self.proc.kill()
             self.proc.wait()
 
+    def record(self, n: int, sig: int = signal.SIGINT) -> str:
+        """Once the recorder has subscribed, publish 0 .. n-1 and stop it with sig: its
+        output. It is killed if it is still running after that, whatever happened."""
+        try:
+            self.wait_subscribed()
+            self.publish(n)
+            return self.stop(sig)
+        finally:
+            self.kill_if_running()
+
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT])
 def test_signal_gives_a_complete_bag(tmp_path, sig):
     bag = tmp_path / 'stopped'
     with graph() as g:
         rec = RecorderProcess(g, bag)
-        try:
-            rec.wait_subscribed()
-            rec.publish(2000)
-            out = rec.stop(sig)
-        finally:
-            rec.kill_if_running()
+        out = rec.record(2000, sig)
     assert rec.proc.returncode == 0, out
     assert 'messages per topic: /flood: 2000' in out
     assert counts_in_metadata(bag) == {'/flood': 2000}
@@ -228,12 +233,7 @@ def test_a_reliable_topic_is_not_thinned_when_the_publisher_outruns_the_recorder
     bag, n = tmp_path / 'outrun', 40_000
     with graph() as g:
         rec = RecorderProcess(g, bag, '-p', 'qos_depth:=100')
-        try:
-            rec.wait_subscribed()
-            rec.publish(n)
-            out = rec.stop(signal.SIGINT)
-        finally:
-            rec.kill_if_running()
+        out = rec.record(n)
     assert rec.proc.returncode == 0, out
     assert [m.data for _, m in rosbags_messages(bag)['/flood']] == [float(i) for i in range(n)]
 
@@ -246,12 +246,7 @@ def test_what_a_keep_last_publisher_overwrote_is_counted_and_fails_the_recording
     bag, n = tmp_path / 'overwritten', 40_000
     with graph() as g:
         rec = RecorderProcess(g, bag, qos=QoSProfile(depth=10))
-        try:
-            rec.wait_subscribed()
-            rec.publish(n)  # then waits until the last ten are acknowledged
-            out = rec.stop(signal.SIGINT)
-        finally:
-            rec.kill_if_running()
+        out = rec.record(n)  # publish waits until the last ten are acknowledged
     values = [m.data for _, m in rosbags_messages(bag)['/flood']]
     lost = n - len(values)
     assert lost > 0, 'the publisher never outran the recorder: nothing tested'
