@@ -163,7 +163,9 @@ def test_report_of_a_killed_bag_says_to_recover_it(one_cycle_bag, tmp_path):
     subprocess.run([sys.executable, '-m', 'piezo_ros.cli.bag_recover', str(killed),
                     str(recovered)], check=True, capture_output=True)
     kept = load_experiment(recovered)  # what was kept is a bag the analysis reads
-    assert 0.3 < kept.recorded.time[-1] < 1.0
+    # a part of the recording: where the cut falls in it depends on how long the bag ran at
+    # rest before the drive began (discovery), so it is held to the whole, not to the cycle
+    assert 0.3 < kept.recorded.time[-1] < load_experiment(one_cycle_bag).recorded.time[-1]
     # the timeline is whole up to its last command kept: the recorder may have taken a
     # sample before a command stamped earlier (two topics, two readers), and the cut fell
     # between them
