@@ -149,28 +149,35 @@ def _scalar_steps(joints: int, u: np.ndarray) -> float:
     return (time.perf_counter() - start) / u.size
 
 
+def _per_step(stage: PiezoStage, cycle) -> float:
+    """Seconds per step: the best of 3 to 20 cycles from rest (no more once 0.5 s have
+    been spent), as `timed`; a whole cycle has both reversals and both zero crossings."""
+    best, spent = float('inf'), 0.0
+    for run in range(20):
+        stage.reset()
+        start = time.perf_counter()
+        steps = len(cycle())
+        elapsed = time.perf_counter() - start
+        best, spent = min(best, elapsed / steps), spent + elapsed
+        if spent > 0.5 and run >= 2:
+            break
+    return best
+
+
 def joints() -> None:
     """The vectorised model for 1 ... 10000 joints against a loop of scalar stages."""
     rows = []
-    u = Waveform(amplitude=100.0).sample(np.arange(2000) * 1e-3)
+    u = Waveform(amplitude=100.0).sample(np.arange(1000) * 1e-3)  # a whole cycle
     for n in (1, 10, 100, 1000, 10000):
         params = [StageParams(alpha=0.36 + 0.04 * j / n) for j in range(n)]
         stage = PiezoStage(params, 1e-3)
-        spread = np.linspace(0.8, 1.0, n)
-        steps = max(50, min(2000, 200_000 // n))
-        start = time.perf_counter()
-        for value in u[:steps]:
-            stage.advance()
-        held = (time.perf_counter() - start) / steps
-        commands = [value * spread for value in u[:steps]]
-        start = time.perf_counter()
-        for command in commands:
-            stage.apply(command)
-            stage.advance()
-        moving = (time.perf_counter() - start) / steps
+        commands = [value * np.linspace(0.8, 1.0, n) for value in u]
+        held = _per_step(stage, lambda: [stage.advance() for _ in commands])
+        moving = _per_step(stage, lambda: [(stage.apply(c), stage.advance()) for c in commands])
         scalar = _scalar_steps(n, u[:max(5, min(500, 20_000 // n))])
         samples = max(200, min(20_000, 2_000_000 // n))
-        trace_u = np.outer(Waveform(amplitude=100.0).sample(np.arange(samples) * 1e-4), spread)
+        trace_u = np.outer(Waveform(amplitude=100.0).sample(np.arange(samples) * 1e-4),
+                           np.linspace(0.8, 1.0, n))
         _, t_trace = timed(simulate, trace_u, 1e-4, params)
         rows.append([n, f'{held * 1e6:.1f}', f'{moving * 1e6:.1f}', f'{scalar * 1e6:.1f}',
                      f'{scalar / moving:.1f}', f'{trace_u.size / t_trace:.3g}'])
@@ -179,7 +186,8 @@ def joints() -> None:
                  '[µs]', 'loop of scalar stages [µs/step]', 'speed-up', 'offline trace '
                  '[joint-samples/s]'], rows,
                 'A step: advance() of all joints; with new voltages: apply() (the exact '
-                'hysteresis update) then advance(). The loop: the same closed forms on Python '
+                'hysteresis update) then advance(); each the best of 3 or more 1 Hz cycles '
+                'at 1 kHz from rest. The loop: the same closed forms on Python '
                 'floats, joint by joint. Offline: simulate() of a 10 kHz triangle, a column per '
                 'joint with its own amplitude and alpha. Targets: 1000 joints <= 30 µs per '
                 'step; >= 1e8 joint-samples/s offline.')

@@ -153,6 +153,28 @@ def test_vector_hysteresis_equals_the_scalar_update(beta, gamma):
     np.testing.assert_array_equal(one[:, 0], path[:, 1])  # alone as beside others
 
 
+@pytest.mark.parametrize('case', ['all away', 'all towards', 'all cross', 'some cross',
+                                  'mixed', 'held'])
+def test_vector_hysteresis_on_one_branch_for_all_joints(case):
+    """An update with every joint on one branch skips the choice per joint (and the
+    crossing check when none moves towards zero): each case against the scalar update."""
+    p = [StageParams(alpha=a, gamma=g) for a, g in zip(np.linspace(0.3, 0.4, 50),
+                                                       np.linspace(-0.03, 0.03, 50))]
+    ad = np.array([q.alpha * q.d for q in p])
+    model = BoucWen(ad, [q.beta for q in p], [q.gamma for q in p])
+    rng = np.random.default_rng(5)
+    z = rng.uniform(0.5e-6, 4e-6, 50) * rng.choice([-1.0, 1.0], 50)
+    w = rng.uniform(0.5, 2.0, 50)
+    du = {'all away': w * np.sign(z), 'all towards': -w * np.sign(z),
+          'all cross': -400.0 * w * np.sign(z), 'mixed': w,
+          'some cross': -np.where(np.arange(50) % 3, 1.0, 400.0) * w * np.sign(z),
+          'held': np.zeros(50)}[case]
+    want = [hysteresis_update(z[j], du[j], ad[j], p[j].beta, p[j].gamma) for j in range(50)]
+    crossed = np.sign(want) != np.sign(z)
+    assert crossed.all() if case == 'all cross' else crossed.any() == (case == 'some cross')
+    np.testing.assert_allclose(model.update(z, du), want, rtol=1e-12, atol=1e-24)
+
+
 def test_a_joint_s_path_does_not_depend_on_the_joints_beside_it():
     """Alone, a triangle's few zero crossings of z are searched one by one; beside 39 other
     joints, all at once by bisection: the same samples, the same numbers."""

@@ -115,6 +115,7 @@ class BoucWen:
                           and np.isfinite(self._y_inf_towards).all()
                           and np.isfinite(self._y_inf_away).all())
         self._minus_c_away, self._minus_c_towards = -self._c_away, -self._c_towards
+        self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: 2x faster than of 1.0
         self._beta, self._gamma = beta, gamma
         self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
 
@@ -134,24 +135,35 @@ class BoucWen:
         return self._update_series(state, du)
 
     def _update_fast(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
-        s = np.copysign(1.0, du)  # w = 0 leaves y = s z, and s * y = z, exactly
+        s = np.copysign(self._ones, du)  # w = 0 leaves y = s z, and s * y = z, exactly
         y = s * z
         towards = y < 0.0
-        # chosen, not c_away plus a difference: that would round a tiny beta - gamma to 0
-        decay = np.where(towards, self._minus_c_towards, self._minus_c_away)
-        decay *= np.abs(du)
-        y_new = np.where(towards, self._y_inf_towards, self._y_inf_away)
-        y_new -= y
+        moving_towards = np.count_nonzero(towards)  # 3x cheaper than any()
+        if moving_towards in (0, towards.size):  # every joint on one branch: no np.where
+            if moving_towards:
+                decay, y_new = self._minus_c_towards * np.abs(du), self._y_inf_towards - y
+            else:
+                decay, y_new = self._minus_c_away * np.abs(du), self._y_inf_away - y
+        else:
+            # chosen, not c_away plus a difference: that would round a tiny beta - gamma to 0
+            decay = np.where(towards, self._minus_c_towards, self._minus_c_away)
+            decay *= np.abs(du)
+            y_new = np.where(towards, self._y_inf_towards, self._y_inf_away)
+            y_new -= y
         y_new *= np.expm1(decay, out=decay)
         np.subtract(y, y_new, out=y_new)
-        crossed = towards & (y_new > 0.0)
-        if crossed.any():  # on from z = 0 at the other rate, after the travel to get there
-            i = np.flatnonzero(crossed)
-            ct, ca, y_inf_t, y_inf_a, w = (np.broadcast_to(a, y.shape).flat[i] for a in (
-                self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away, du))
-            w_cross = np.log1p(-y.flat[i] / y_inf_t) / ct
-            y_new.flat[i] = -y_inf_a * np.expm1(-ca * (np.abs(w) - w_cross))
-        return s * y_new
+        if moving_towards:
+            crossed = y_new > 0.0
+            if moving_towards < towards.size:
+                crossed &= towards
+            if np.count_nonzero(crossed):  # on from z = 0 at the other rate, after the travel
+                i = np.flatnonzero(crossed)  # indexing raveled views: 5x faster than .flat
+                ct, ca, y_inf_t, y_inf_a, w = (_spread(a, y.shape).ravel()[i] for a in (
+                    self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away, du))
+                w_cross = np.log1p(-y.ravel()[i] / y_inf_t) / ct
+                np.put(y_new, i, -y_inf_a * np.expm1(-ca * (np.abs(w) - w_cross)))
+        y_new *= s
+        return y_new
 
     def _update_series(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
         """The scalar closed form, joint by joint: exact for any decay rates, slow."""

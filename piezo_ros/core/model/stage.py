@@ -97,17 +97,18 @@ class PiezoStage:
 
     def set_state(self, state: StageState) -> None:
         """Replace the state (for example to restore a checkpoint)."""
-        rows = np.empty((4, self.joints))  # filled row by row: 8x faster than broadcast_to
-        for row, f in zip(rows, 'xvzu'):
-            row[:] = getattr(state, f)
-        self._set_xv(rows[:2])
-        self.z, self.u = rows[2], rows[3]
+        rows = np.empty((5, self.joints))  # filled row by row: 8x faster than broadcast_to
+        for row, f in zip((0, 1, 3, 4), 'xvzu'):
+            rows[row] = getattr(state, f)
+        self._set_xv(rows[:3])
+        self.z, self.u = rows[3], rows[4]
 
     def _set_xv(self, s: np.ndarray) -> None:
-        """[x, v] as the rows of one array, so that a step of shared mechanics is one
-        matrix product (a numpy call costs more than the arithmetic of 1000 joints)."""
+        """x and v as the first two rows of s, the force's room the third, so that a step
+        of shared mechanics is one matrix product (a numpy call costs more than the
+        arithmetic of 1000 joints)."""
         self._s = s
-        self.x, self.v = s
+        self.x, self.v = s[0], s[1]
 
     def reset(self) -> None:
         """Return to rest: x = v = 0, u = 0 and the hysteresis's rest state on every joint."""
@@ -132,7 +133,7 @@ class PiezoStage:
             self._hysteresis = BoucWen(alpha * d, beta, gamma)
         self._dt = self._dt if dt is None else _check_dt(dt)
         self._zoh = self._zohs.at(self._dt)
-        self._zoh_matrices = _matrices(self._zoh)
+        self._step_matrix = _step_matrix(self._zoh)
 
     def apply(self, u: ArrayLike) -> None:
         """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
@@ -177,18 +178,18 @@ class PiezoStage:
         if self._one:  # one joint: plain floats, 5x faster than numpy on 1-element arrays
             self._advance_one(c, self.u.item(), self._hysteresis.output(self.z).item())
             return
-        f = self._kd * self.u
-        f -= self._k * self._hysteresis.output(self.z)
+        s, after = self._s, np.empty(self._s.shape)  # after[2]: room for k z, then the next f
+        f = np.multiply(self._kd, self.u, out=s[2])
+        f -= np.multiply(self._k, self._hysteresis.output(self.z), out=after[2])
         if self._has_f:
             f += self._f
-        if not isinstance(c.p00, float):  # coefficients per joint
-            self._set_xv(np.stack([c.p00 * self.x + c.p01 * self.v + c.g0 * f,
-                                   c.p10 * self.x + c.p11 * self.v + c.g1 * f]))
-            return
-        phi, gamma = self._zoh_matrices if c is self._zoh else _matrices(c)
-        s = phi @ self._s
-        s += gamma * f
-        self._set_xv(s)
+        if isinstance(c.p00, float):  # shared: [x, v] = [Phi | Gamma] [x, v, f]
+            np.dot(self._step_matrix if c is self._zoh else _step_matrix(c), s,
+                   out=after[:2])  # dot: 2x faster than matmul here
+        else:  # coefficients per joint
+            np.add(c.p00 * self.x + c.p01 * self.v, c.g0 * f, out=after[0])
+            np.add(c.p10 * self.x + c.p11 * self.v, c.g1 * f, out=after[1])
+        self._set_xv(after)
 
     def trace(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x, v, z at each sample of u (samples x joints), each sample held for dt, from the
@@ -291,11 +292,11 @@ def simulate(voltage: ArrayLike, dt: float, params: Joints | None = None,
                             x.reshape(shape), v.reshape(shape), z.reshape(shape))
 
 
-def _matrices(c: Zoh) -> tuple[np.ndarray, np.ndarray] | None:
-    """Phi and Gamma (a column) of coefficients shared by all joints; else None."""
+def _step_matrix(c: Zoh) -> np.ndarray | None:
+    """[Phi | Gamma] of coefficients shared by all joints; else None."""
     if not isinstance(c.p00, float):
         return None
-    return np.array([[c.p00, c.p01], [c.p10, c.p11]]), np.array([[c.g0], [c.g1]])
+    return np.array([[c.p00, c.p01, c.g0], [c.p10, c.p11, c.g1]])
 
 
 def _one_value(u: ArrayLike) -> float | None:
