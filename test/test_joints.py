@@ -157,7 +157,8 @@ def test_vector_hysteresis_equals_the_scalar_update(beta, gamma):
                                   'mixed', 'held'])
 def test_vector_hysteresis_on_one_branch_for_all_joints(case):
     """An update with every joint on one branch skips the choice per joint (and the
-    crossing check when none moves towards zero): each case against the scalar update."""
+    crossing check when none moves towards zero): each case against the scalar update, and
+    each joint alone on floats."""
     p = [StageParams(alpha=a, gamma=g) for a, g in zip(np.linspace(0.3, 0.4, 50),
                                                        np.linspace(-0.03, 0.03, 50))]
     ad = np.array([q.alpha * q.d for q in p])
@@ -172,7 +173,11 @@ def test_vector_hysteresis_on_one_branch_for_all_joints(case):
     want = [hysteresis_update(z[j], du[j], ad[j], p[j].beta, p[j].gamma) for j in range(50)]
     crossed = np.sign(want) != np.sign(z)
     assert crossed.all() if case == 'all cross' else crossed.any() == (case == 'some cross')
-    np.testing.assert_allclose(model.update(z, du), want, rtol=1e-12, atol=1e-24)
+    got = model.update(z, du)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-24)
+    alone = [BoucWen(ad[j:j + 1], [p[j].beta], [p[j].gamma]).update_one(z[j], du[j])
+             for j in range(50)]
+    assert alone == got.tolist()  # one joint on floats: the arrays' arithmetic, to the bit
 
 
 def test_a_joint_s_path_does_not_depend_on_the_joints_beside_it():

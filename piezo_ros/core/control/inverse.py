@@ -14,7 +14,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from piezo_ros.core.model.hysteresis import hysteresis_update
 from piezo_ros.core.model.params import ParameterError, StageParams
 from piezo_ros.core.model.stage import bouc_wen
 
@@ -78,8 +77,7 @@ class InverseHysteresis:
 
     def output_one(self, u: float) -> float:
         """`output` of a one-joint inverse, on floats."""
-        d, ad, beta, gamma, _ = self._one
-        return d * u - hysteresis_update(self.z.item(), u - self.u.item(), ad, beta, gamma)
+        return self._one[0] * u - self._model.update_one(self.z.item(), u - self.u.item())
 
     def solve(self, y: np.ndarray) -> np.ndarray:
         """The voltages that would bring d u - z(u) to y [m] from the current state.
@@ -119,8 +117,8 @@ class InverseHysteresis:
         return u
 
     def solve_one(self, y: float) -> float:
-        """`solve` for a one-joint inverse, step for step on floats (the model's one-joint
-        update is this scalar closed form too)."""
+        """`solve` for a one-joint inverse, step for step on floats (with the arrays' closed
+        form, as the stage's one-joint update)."""
         d, ad, beta, gamma, slope_min = self._one
         u_prev, z_prev = self.u.item(), self.z.item()
         gap = y - (d * u_prev - z_prev)
@@ -128,7 +126,7 @@ class InverseHysteresis:
         lo, hi = min(near, far), max(near, far)
         u = near
         for i in range(1, MAX_ITERATIONS + 1):
-            z_new = hysteresis_update(z_prev, u - u_prev, ad, beta, gamma)
+            z_new = self._model.update_one(z_prev, u - u_prev)
             g = (d * u - z_new) - y
             if g == 0.0:  # exactly there: keep it
                 self.iterations = max(self.iterations, i)
@@ -159,8 +157,7 @@ class InverseHysteresis:
 
     def apply_one(self, u: float) -> None:
         """`apply` for a one-joint inverse, on floats (its arrays written in place)."""
-        _, ad, beta, gamma, _ = self._one
-        self.z[0] = hysteresis_update(self.z.item(), u - self.u.item(), ad, beta, gamma)
+        self.z[0] = self._model.update_one(self.z.item(), u - self.u.item())
         self.u[0] = u
 
     def _per_joint(self, values) -> np.ndarray:

@@ -118,6 +118,8 @@ class BoucWen:
         self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: 2x faster than of 1.0
         self._beta, self._gamma = beta, gamma
         self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
+        self._one_fast = tuple(float(a.flat[0]) for a in (
+            self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away))
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.alpha_d.shape)
@@ -127,12 +129,32 @@ class BoucWen:
 
     def update(self, state: np.ndarray, du: np.ndarray) -> np.ndarray:
         if type(du) is type(state) is np.ndarray and du.shape == state.shape == (1,):
-            # one joint: plain floats are 7x faster
-            return np.array([hysteresis_update(state.item(), du.item(), *self._one)])
+            return np.array([self.update_one(state.item(), du.item())])  # floats: 7x faster
         state, du = np.asarray(state, float), np.asarray(du, float)
         if self._fast:
             return self._update_fast(state, du)
         return self._update_series(state, du)
+
+    def update_one(self, z: float, du: float) -> float:
+        """`update` of the first joint on floats, in the same arithmetic as the arrays."""
+        if not self._fast:
+            return hysteresis_update(z, du, *self._one)
+        if du > 0.0:
+            s, w = 1.0, du
+        elif du < 0.0:
+            s, w = -1.0, -du
+        else:
+            return z
+        c_towards, c_away, y_inf_towards, y_inf_away = self._one_fast
+        y = s * z
+        if y < 0.0:
+            y_new = y - (y_inf_towards - y) * math.expm1(-c_towards * w)
+            if y_new > 0.0:
+                w_cross = math.log1p(-y / y_inf_towards) / c_towards
+                y_new = -y_inf_away * math.expm1(-c_away * (w - w_cross))
+        else:
+            y_new = y - (y_inf_away - y) * math.expm1(-c_away * w)
+        return s * y_new
 
     def _update_fast(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
         s = np.copysign(self._ones, du)  # w = 0 leaves y = s z, and s * y = z, exactly

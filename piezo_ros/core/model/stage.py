@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from piezo_ros.core.model.discretize import JointZoh, Zoh
-from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis, hysteresis_update
+from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
 from piezo_ros.core.model.params import ParameterError, StageParams
 from piezo_ros.core.model.trace import BLOCK, CHUNK, block_response, joint_major
 
@@ -128,9 +128,9 @@ class PiezoStage:
             self._has_f = bool(self._f.any())
             self._one = len(joints) == 1
             self._kd1, self._k1, self._f1 = (float(a[0]) for a in (self._kd, self._k, self._f))
-            self._bouc_wen1 = (float(alpha[0] * d[0]), float(beta[0]), float(gamma[0]))
             self._zohs = JointZoh(m, b, k)
             self._hysteresis = BoucWen(alpha * d, beta, gamma)
+            self._update_one = self._hysteresis.update_one
         self._dt = self._dt if dt is None else _check_dt(dt)
         self._zoh = self._zohs.at(self._dt)
         self._step_matrix = _step_matrix(self._zoh)
@@ -163,16 +163,17 @@ class PiezoStage:
 
     def _apply_one(self, u: float) -> float:
         """`apply` of one joint on floats; returns the new z."""
-        z = hysteresis_update(self.z.item(), u - self.u.item(), *self._bouc_wen1)
+        z = self._update_one(self.z.item(), u - self.u.item())
         self.z[0], self.u[0] = z, u
         return z
 
     def _advance_one(self, c: Zoh, u: float, z: float) -> None:
         """`advance` of one joint on floats, with u and z as they are held."""
+        p00, p01, p10, p11, g0, g1 = c
         x, v = self.x.item(), self.v.item()
         f = self._kd1 * u - self._k1 * z + self._f1
-        self.x[0] = c.p00 * x + c.p01 * v + c.g0 * f
-        self.v[0] = c.p10 * x + c.p11 * v + c.g1 * f
+        self.x[0] = p00 * x + p01 * v + g0 * f
+        self.v[0] = p10 * x + p11 * v + g1 * f
 
     def _advance(self, c: Zoh) -> None:
         if self._one:  # one joint: plain floats, 5x faster than numpy on 1-element arrays
@@ -230,7 +231,9 @@ class PiezoStage:
         if self._one:
             value = _one_value(u)
             if value is not None:  # one joint: both on floats, u and z not read back
-                self._advance_one(self._zoh, value, self._apply_one(value))
+                z = self._update_one(self.z.item(), value - self.u.item())
+                self.z[0], self.u[0] = z, value
+                self._advance_one(self._zoh, value, z)
                 return self.x
         self.apply(u)
         self._advance(self._zoh)
