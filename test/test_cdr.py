@@ -13,7 +13,7 @@ from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
-from piezo_ros.core.cdr import JointStateEncoder, decode_joint_state
+from piezo_ros.core.cdr import JointStateDecoder, JointStateEncoder, decode_joint_state
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 NAMES = st.lists(st.text(st.characters(codec='utf-8', exclude_characters='\x00'), max_size=9),
@@ -58,3 +58,24 @@ def test_another_library_reads_the_bytes():
     assert msg.name == names
     for a, b in zip(arrays, (msg.position, msg.velocity, msg.effort)):
         np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=200, deadline=None)
+@given(stream=st.lists(st.tuples(st.sampled_from([('a', 'b'), ('c', 'd'), ('a', 'bc')]),
+                                 st.sampled_from(['', 'f']),
+                                 st.sampled_from([(2, 0, 0), (0, 0, 2), (2, 2, 2), (0, 0, 0)]),
+                                 st.integers(0, 2**31 * 1_000_000_000 - 1), FLOATS),
+                       min_size=1, max_size=12))
+def test_a_stream_decoder_reads_every_layout_that_comes(stream):
+    """The decoder reuses the last message's layout: messages that share its length but
+    not its names, frame or array sizes must still decode as sent (and as the rmw reads
+    the bytes)."""
+    decoder = JointStateDecoder()
+    for names, frame_id, sizes, t_ns, value in stream:
+        arrays = [np.full(n, value) + np.arange(n) for n in sizes]
+        raw = JointStateEncoder(names, frame_id).encode(t_ns, *arrays)
+        stamp, decoded_names, decoded = decoder(raw)
+        assert deserialize_message(raw, JointState) == message(names, frame_id, t_ns, arrays)
+        assert stamp == t_ns and decoded_names == list(names)
+        for a, b in zip(arrays, decoded):
+            np.testing.assert_array_equal(a, b)

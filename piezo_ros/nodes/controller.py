@@ -14,7 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_ros.core import names
-from piezo_ros.core.cdr import decode_joint_state
+from piezo_ros.core.cdr import JointStateDecoder
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
 from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
@@ -61,6 +61,7 @@ class ControllerNode(Node):
         super().__init__(names.CONTROLLER_NODE, start_parameter_services=False, **kwargs)
         AtomicParameterService(self)
         self._joints: list[str] = []  # those of the first feedback
+        self._decode = JointStateDecoder()  # the feedback's layout, read once
         _check(declare(self, PARAMETERS), ['joint'])  # refused at start-up, not at feedback
         guard(self, [n for n, _, _ in PARAMETERS],
               lambda v: _check(v, self._joints or ['joint']))
@@ -108,7 +109,7 @@ class ControllerNode(Node):
 
     def _on_feedback(self, data: bytes) -> None:
         try:
-            stamp, joints, (x, _, effort) = decode_joint_state(data)
+            stamp, joints, (x, _, effort) = self._decode(data)
         except (struct.error, ValueError, UnicodeDecodeError, IndexError):
             self._refuse('undecodable bytes')
             return

@@ -268,7 +268,8 @@ class PiezoStageNode(Node):
             self._pub_states.publish(self._encoder.encode(self._runner.t_ns, stage.x, stage.v,
                                                           stage.u))
         for pub, field in self._scalar_pubs:
-            pub.publish(Float64(data=float(getattr(stage, field)[0])))
+            if pub.get_subscription_count():  # volatile: unheard, it is gone (2 us vs 10)
+                pub.publish(Float64(data=float(getattr(stage, field)[0])))
 
     def _publish_applied(self) -> None:
         applied = self._runner.take_applied()

@@ -258,10 +258,11 @@ class Sim:
         timers = [t for n in self._nodes for t in n.timers]
         # /clock reaches the nodes' time sources best effort, which is not handed over as it
         # is published: wait until every node's clock shows the step
-        clocks = [n.get_clock() for n in self._nodes]
-        while any(c.now().nanoseconds < self._ns for c in clocks):
+        behind = [n.get_clock() for n in self._nodes]  # none can show it before a spin
+        while behind:  # now() costs 6 us: ask each clock only until it shows the step
             self.executor.spin_once(timeout_sec=0.0)
             self._check()
+            behind = [c for c in behind if c.now().nanoseconds < self._ns]
         while True:
             # everything queued, and what it publishes in turn, hop after hop: with a zero
             # timeout the EventsExecutor runs its queue until it is empty

@@ -14,7 +14,7 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from piezo_ros.core.bag.errors import BagError
-from piezo_ros.core.cdr import decode_joint_state
+from piezo_ros.core.cdr import JointStateDecoder
 
 # single-number std_msgs types: struct format of the value after the 4-byte CDR header
 _NUMERIC = {'std_msgs/msg/Float64': 'd', 'std_msgs/msg/Float32': 'f', 'std_msgs/msg/Int64': 'q',
@@ -167,10 +167,11 @@ def read_joint_states(bag: str | Path, topic: str = 'joint_states') -> JointStat
     name = topic if topic.startswith('/') else '/' + topic
     rows: list[tuple[int, int, list[np.ndarray]]] = []
     joints: list[str] | None = None
+    decode = JointStateDecoder()
     for schema, message in _messages(bag, name):
         if schema.name != 'sensor_msgs/msg/JointState':
             raise BagError(f'{name} in {bag} is {schema.name}, not sensor_msgs/msg/JointState')
-        stamp, names, arrays = decode_joint_state(message.data)
+        stamp, names, arrays = decode(message.data)
         if joints is None:
             joints = names
         elif names != joints:
