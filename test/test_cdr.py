@@ -11,9 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
-from piezo_ros.core.cdr import JointStateDecoder, JointStateEncoder, decode_joint_state
+from piezo_ros.core.cdr import (JointStateDecoder, JointStateEncoder, clock, decode_joint_state,
+                                float64_multi_array)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 NAMES = st.lists(st.text(st.characters(codec='utf-8', exclude_characters='\x00'), max_size=9),
@@ -79,3 +82,17 @@ def test_a_stream_decoder_reads_every_layout_that_comes(stream):
         assert stamp == t_ns and decoded_names == list(names)
         for a, b in zip(arrays, decoded):
             np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=200, deadline=None)
+@given(values=st.lists(FLOATS, max_size=6), t_ns=st.integers(0, 2**31 * 1_000_000_000 - 1))
+def test_the_command_and_clock_bytes_read_back_through_the_rmw_and_rosbags(values, t_ns):
+    raw = float64_multi_array(np.array(values))
+    msg = deserialize_message(raw, Float64MultiArray)
+    assert msg.data.tolist() == values and not msg.layout.dim and msg.layout.data_offset == 0
+    assert TYPESTORE.deserialize_cdr(raw, 'std_msgs/msg/Float64MultiArray').data.tolist() == \
+        values
+    stamp = deserialize_message(clock(t_ns), Clock).clock
+    assert stamp.sec * 1_000_000_000 + stamp.nanosec == t_ns
+    other = TYPESTORE.deserialize_cdr(clock(t_ns), 'rosgraph_msgs/msg/Clock').clock
+    assert (other.sec, other.nanosec) == (stamp.sec, stamp.nanosec)

@@ -1,4 +1,5 @@
-"""sensor_msgs/JointState in CDR (XCDR1, little-endian), both ways.
+"""sensor_msgs/JointState in CDR (XCDR1, little-endian), both ways; and the two messages a
+lockstep step publishes besides, std_msgs/Float64MultiArray and rosgraph_msgs/Clock.
 
 The stage publishes these bytes (rclpy's `publish` takes serialized bytes) instead of a
 message object: rclpy converts a JointState field by field on every publish, about 7 us
@@ -30,6 +31,20 @@ def _string(text: str, size: int) -> bytes:
     """A CDR string at payload offset `size`, with the padding that aligns its length."""
     data = text.encode() + b'\x00'
     return b'\x00' * _pad(size, 4) + struct.pack('<I', len(data)) + data
+
+
+def float64_multi_array(values: np.ndarray) -> bytes:
+    """A serialized std_msgs/Float64MultiArray with an empty layout and these values (the
+    forward_command_controller convention), 2x cheaper to publish than the message."""
+    n = len(values)
+    # layout.dim (0 elements), layout.data_offset, the data's count, 8-byte alignment
+    return ENCAPSULATION_LE + struct.pack('<III', 0, 0, n) + (
+        bytes(4) + np.asarray(values, '<f8').tobytes() if n else b'')
+
+
+def clock(t_ns: int) -> bytes:
+    """A serialized rosgraph_msgs/Clock at t_ns [ns]."""
+    return ENCAPSULATION_LE + struct.pack('<iI', *divmod(int(t_ns), 1_000_000_000))
 
 
 class JointStateEncoder:

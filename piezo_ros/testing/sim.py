@@ -32,6 +32,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
+from piezo_ros.core.cdr import clock
 from piezo_ros.testing.collect import Collector
 from piezo_ros.testing.domains import DomainLease
 
@@ -113,7 +114,7 @@ class Sim:
         """One period: publish the clock, then run everything it sets off to quiescence."""
         self._connect()
         self._ns += self._period_ns or 1_000_000
-        self._clock_pub.publish(Clock(clock=_stamp(self._ns)))
+        self._clock_pub.publish(clock(self._ns))  # bytes: half the cost of the message
         self._settle()
 
     def run_until(self, predicate: Callable[[], bool], timeout_s: float,
@@ -317,11 +318,6 @@ def _to_ns(seconds: float, what: str) -> int:
     if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
         raise ValueError(f'{what} must be a positive finite number of seconds, got {seconds!r}')
     return int(round(seconds * 1e9))
-
-
-def _stamp(ns: int):
-    from builtin_interfaces.msg import Time
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 __all__ = ['LockstepError', 'Sim']
