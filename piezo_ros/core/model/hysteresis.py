@@ -139,12 +139,9 @@ class BoucWen:
         """`update` of the first joint on floats, in the same arithmetic as the arrays."""
         if not self._fast:
             return hysteresis_update(z, du, *self._one)
-        if du > 0.0:
-            s, w = 1.0, du
-        elif du < 0.0:
-            s, w = -1.0, -du
-        else:
+        if not (du > 0.0 or du < 0.0):  # held (or NaN): z stays, as in hysteresis_update
             return z
+        s, w = math.copysign(1.0, du), abs(du)
         c_towards, c_away, y_inf_towards, y_inf_away = self._one_fast
         y = s * z
         if y < 0.0:
