@@ -7,6 +7,7 @@ uninitialised and sizes the buffer by an estimate, so its tail holds a few stray
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message
@@ -96,3 +97,16 @@ def test_the_command_and_clock_bytes_read_back_through_the_rmw_and_rosbags(value
     assert stamp.sec * 1_000_000_000 + stamp.nanosec == t_ns
     other = TYPESTORE.deserialize_cdr(clock(t_ns), 'rosgraph_msgs/msg/Clock').clock
     assert (other.sec, other.nanosec) == (stamp.sec, stamp.nanosec)
+
+
+def test_a_cut_message_after_a_whole_one_is_refused_not_misread():
+    """With the last layout kept, a message cut short anywhere still raises (the controller
+    counts it as undecodable) instead of yielding what the buffer happens to hold."""
+    import struct
+
+    whole = JointStateEncoder(['a', 'b']).encode(5, np.ones(2), np.ones(2), np.ones(2))
+    for cut in range(len(whole)):
+        decoder = JointStateDecoder()
+        decoder(whole)
+        with pytest.raises((struct.error, ValueError, IndexError)):
+            decoder(whole[:cut])
