@@ -16,7 +16,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from piezo_ros.core.cdr import (JointStateDecoder, JointStateEncoder, clock, decode_joint_state,
+from piezo_ros.core.cdr import (JointStateDecoder, JointStateEncoder, clock, decode_float64,
+                                decode_float64_multi_array, decode_joint_state,
                                 float64_multi_array)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -110,3 +111,32 @@ def test_a_cut_message_after_a_whole_one_is_refused_not_misread():
         decoder(whole)
         with pytest.raises((struct.error, ValueError, IndexError)):
             decoder(whole[:cut])
+
+
+LABELS = st.text(st.characters(codec='utf-8', exclude_characters='\x00'), max_size=6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(values=st.lists(FLOATS, max_size=5), value=FLOATS, offset=st.integers(0, 2**32 - 1),
+       dims=st.lists(st.tuples(LABELS, st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1)),
+                     max_size=3), little=st.booleans())
+def test_the_stage_reads_commands_as_rmw_and_rosbags_write_them(
+        values, value, offset, dims, little):
+    """Any layout (read past), either byte order: rosbags writes big-endian too."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64, MultiArrayDimension, MultiArrayLayout
+
+    layout = MultiArrayLayout(dim=[MultiArrayDimension(label=lb, size=n, stride=k)
+                                   for lb, n, k in dims], data_offset=offset)
+    raw = serialize_message(Float64MultiArray(layout=layout, data=values))
+    assert decode_float64_multi_array(raw).tolist() == values
+    assert decode_float64(serialize_message(Float64(data=value))) == value
+    t = TYPESTORE.types
+    other = t['std_msgs/msg/Float64MultiArray'](layout=t['std_msgs/msg/MultiArrayLayout'](
+        dim=[t['std_msgs/msg/MultiArrayDimension'](label=lb, size=n, stride=k)
+             for lb, n, k in dims], data_offset=offset), data=np.array(values, float))
+    raw = TYPESTORE.serialize_cdr(other, 'std_msgs/msg/Float64MultiArray', little_endian=little)
+    assert decode_float64_multi_array(bytes(raw)).tolist() == values  # bytes, as rclpy gives
+    raw = TYPESTORE.serialize_cdr(t['std_msgs/msg/Float64'](data=value), 'std_msgs/msg/Float64',
+                                  little_endian=little)
+    assert decode_float64(bytes(raw)) == value

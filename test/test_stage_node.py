@@ -316,6 +316,31 @@ def test_commands_refused_whole_keep_every_joint_s_voltage():
         assert probe.states.effort[-1] == [10.0, 55.0, 30.0]  # the joints not named keep theirs
 
 
+HEADER = b'\x00\x01\x00\x00'
+JUNK = (HEADER,  # and nothing
+        HEADER + b'\xff' * 12,  # counts of 4 billion
+        HEADER + bytes(8) + b'\x03\x00\x00\x00\xff\xfe\x00')  # a string that is not UTF-8
+
+
+def test_bytes_that_are_no_message_are_refused_counted_and_survived():
+    """rclpy publishes whatever bytes it is given (Fast DDS refuses only more than a
+    fixed-size type can hold): each command topic refuses such bytes whole, counts them, and
+    the stage ticks on with the last voltages."""
+    with started(joint_names=XYZ) as (g, stage, probe):
+        probe.send(stage, probe.voltages, Float64MultiArray(data=[10.0, 20.0, 30.0]))
+        probe.tick(T0_NS + P_NS)
+        sent = [(probe.voltage, junk) for junk in (HEADER, HEADER + bytes(4))] + [
+            (pub, junk) for pub in (probe.voltages, probe.joint_commands) for junk in JUNK]
+        for pub, junk in sent:
+            probe.send(stage, pub, junk)
+        probe.tick(T0_NS + 2 * P_NS)
+        assert probe.states.effort[-1] == [10.0, 20.0, 30.0]
+        assert dict(stage.commands.counts) == {'undecodable': len(sent)}
+        probe.send(stage, probe.voltages, Float64MultiArray(data=[1.0, 2.0, 3.0]))
+        probe.tick(T0_NS + 3 * P_NS)
+        assert probe.states.effort[-1] == [1.0, 2.0, 3.0]
+
+
 def test_per_joint_parameters_set_checked_as_a_whole_naming_the_joint():
     with graph() as g:
         stage = sim_stage(g, joint_names=XYZ)

@@ -1,10 +1,12 @@
-"""sensor_msgs/JointState in CDR (XCDR1, little-endian), both ways; and the two messages a
-lockstep step publishes besides, std_msgs/Float64MultiArray and rosgraph_msgs/Clock.
+"""The messages of the per-tick path in CDR (XCDR1): sensor_msgs/JointState both ways,
+std_msgs/Float64MultiArray both ways, std_msgs/Float64 read and rosgraph_msgs/Clock written.
 
 The stage publishes these bytes (rclpy's `publish` takes serialized bytes) instead of a
 message object: rclpy converts a JointState field by field on every publish, about 7 us
-for one joint and 90 us for 1000 here, where filling a fixed layout costs about 1 us.
-The bag reader decodes recordings with the same layout rules.
+for one joint and 90 us for 1000 here, where filling a fixed layout costs about 1 us. The
+nodes take their commands and feedback as bytes for the same reason, and so that bytes
+that are no message are refused and counted (rclpy drops them without a word). The bag
+reader decodes recordings with the same layout rules; decoding takes either byte order.
 
 Layout: a 4-byte encapsulation header, then the fields with each primitive aligned to
 its size counted from the end of that header; a sequence is a uint32 count followed by
@@ -19,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 ENCAPSULATION_LE = b'\x00\x01\x00\x00'  # CDR, little-endian, no options
+UNDECODABLE = (struct.error, ValueError, IndexError, UnicodeDecodeError)  # what bad bytes raise
 _HEADER = len(ENCAPSULATION_LE)
 
 
@@ -140,46 +143,76 @@ class _Layout(NamedTuple):
             for at, n in zip(self.count_at, self.counts))
 
 
-def _decode(data: bytes) -> tuple[int, list[str], list[np.ndarray], _Layout]:
-    endian = '<' if data[1] == 1 else '>'
-    pos = _HEADER
+def decode_float64(data: bytes) -> float:
+    """The value of a serialized std_msgs/Float64, of either byte order."""
+    return _Reader(data).unpack('d', 8)
 
-    def align(n: int) -> None:
-        nonlocal pos
-        pos += _pad(pos - _HEADER, n)
 
-    def uint32() -> int:
-        nonlocal pos
-        align(4)
-        (value,) = struct.unpack_from(endian + 'I', data, pos)
-        pos += 4
+def decode_float64_multi_array(data: bytes) -> np.ndarray:
+    """The data of a serialized std_msgs/Float64MultiArray (its layout read past, as
+    forward_command_controller does), of either byte order."""
+    r = _Reader(data)
+    for _ in range(r.uint32()):  # layout.dim: label, size, stride
+        r.string()
+        r.uint32()
+        r.uint32()
+    r.uint32()  # layout.data_offset
+    return r.float64s()[0]
+
+
+class _Reader:
+    """The fields of serialized bytes in order, each aligned to its size counted from the
+    end of the encapsulation header."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+        self.endian = '<' if data[1] == 1 else '>'
+        self.pos = _HEADER
+
+    def align(self, n: int) -> None:
+        self.pos += _pad(self.pos - _HEADER, n)
+
+    def unpack(self, fmt: str, size: int):
+        self.align(size)
+        (value,) = struct.unpack_from(self.endian + fmt, self.data, self.pos)
+        self.pos += size
         return value
 
-    def string() -> str:
-        nonlocal pos
-        size = uint32()
-        text = data[pos:pos + size - 1].decode()
-        pos += size
+    def uint32(self) -> int:
+        return self.unpack('I', 4)
+
+    def string(self) -> str:
+        size = self.uint32()
+        text = self.data[self.pos:self.pos + size - 1].decode()
+        self.pos += size
         return text
 
-    sec = struct.unpack_from(endian + 'i', data, pos)[0]
-    pos += 4
-    stamp = sec * 1_000_000_000 + uint32()
-    string()  # frame_id
-    names = [string() for _ in range(uint32())]
-    dtype = np.dtype(endian + 'f8')
-    arrays, count_at, counts, data_at = [], [], [], []
-    for _ in range(3):
-        align(4)
-        count_at.append(pos)
-        n = uint32()
+    def float64s(self) -> tuple[np.ndarray, int, int]:
+        """A float64 sequence (a copy), where its count and its first element lie."""
+        count_at = self.pos + _pad(self.pos - _HEADER, 4)
+        n = self.uint32()
         if n:
-            align(8)
-        counts.append(n)
-        data_at.append(pos)
-        arrays.append(np.frombuffer(data, dtype, n, pos).astype(float))
-        pos += 8 * n
+            self.align(8)
+        at = self.pos
+        values = np.frombuffer(self.data, np.dtype(self.endian + 'f8'), n, at).astype(float)
+        self.pos += 8 * n
+        return values, count_at, at
+
+
+def _decode(data: bytes) -> tuple[int, list[str], list[np.ndarray], _Layout]:
+    r = _Reader(data)
+    sec = r.unpack('i', 4)
+    stamp = sec * 1_000_000_000 + r.uint32()
+    r.string()  # frame_id
+    names = [r.string() for _ in range(r.uint32())]
+    arrays, count_at, data_at = [], [], []
+    for _ in range(3):
+        values, at_count, at = r.float64s()
+        arrays.append(values)
+        count_at.append(at_count)
+        data_at.append(at)
     middle = bytes(data[_HEADER + 8:count_at[0]])
-    return stamp, names, arrays, _Layout(bytes(data[:_HEADER]), middle, endian,
-                                         dtype, tuple(names), tuple(count_at), tuple(counts),
+    return stamp, names, arrays, _Layout(bytes(data[:_HEADER]), middle, r.endian,
+                                         np.dtype(r.endian + 'f8'), tuple(names),
+                                         tuple(count_at), tuple(len(a) for a in arrays),
                                          tuple(data_at))

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import struct
 from typing import Any
 
 import numpy as np
@@ -13,7 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_ros.core import names
-from piezo_ros.core.cdr import JointStateDecoder, float64_multi_array
+from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, float64_multi_array
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
 from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
@@ -108,7 +107,7 @@ class ControllerNode(Node):
     def _on_feedback(self, data: bytes) -> None:
         try:
             stamp, joints, (x, _, effort) = self._decode(data)
-        except (struct.error, ValueError, UnicodeDecodeError, IndexError):
+        except UNDECODABLE:
             self._refuse('undecodable bytes')
             return
         if self._servo is not None and (joints != self._joints or stamp <= self._last_stamp_ns):

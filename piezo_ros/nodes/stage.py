@@ -1,6 +1,7 @@
 """The stage node: voltages in, one stamped joint_states message out per tick."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,7 +16,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
-from piezo_ros.core.cdr import JointStateEncoder
+from piezo_ros.core.cdr import (UNDECODABLE, JointStateDecoder, JointStateEncoder,
+                                decode_float64, decode_float64_multi_array)
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import (SLEW_NONE_V_PER_S, SensorModel, Servo,
                                           servo_settings)
@@ -165,12 +167,14 @@ class PiezoStageNode(Node):
         self._encoder = JointStateEncoder(self._joints)
         self._no_values, self._zeros = np.empty(0), np.zeros(len(self._joints))
         self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
-        self._subs = [
-            self.create_subscription(Float64, names.VOLTAGE, self._on_voltage, COMMAND_DEPTH),
-            self.create_subscription(Float64MultiArray, names.VOLTAGE_COMMANDS,
-                                     self._on_voltage_commands, COMMAND_DEPTH),
-            self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_joint_commands,
-                                     COMMAND_DEPTH)]
+        # taken as bytes and decoded here: half of rclpy's conversion, and bytes that are no
+        # message are refused and counted (rclpy drops them without a word)
+        self._decode_joint_commands = JointStateDecoder()
+        self._subs = [self.create_subscription(msg_type, topic, callback, COMMAND_DEPTH, raw=True)
+                      for msg_type, topic, callback in (
+                          (Float64, names.VOLTAGE, self._on_voltage),
+                          (Float64MultiArray, names.VOLTAGE_COMMANDS, self._on_voltage_commands),
+                          (JointState, names.JOINT_COMMANDS, self._on_joint_commands))]
         self._position_sub = None  # `position` is listened to in servo mode only
         self.create_service(Trigger, names.RESET, self._on_reset)
         guard(self, [name for name, _, _ in PARAMETERS + SERVO],
@@ -283,31 +287,43 @@ class PiezoStageNode(Node):
                                                            event.voltage))
             self._applied_published += 1
 
-    def _on_voltage(self, msg: Float64) -> None:
-        now = self.get_clock().now().nanoseconds
-        for m in (msg, *queued(self._subs[0])):  # a burst of commands in one wake-up
-            self._command(self._filter.every_joint(m.data), now)
+    def _on_voltage(self, data: bytes) -> None:
+        self._intake(self._subs[0], data, decode_float64,
+                     lambda value, now: self._command(self._filter.every_joint(value), now))
 
-    def _on_voltage_commands(self, msg: Float64MultiArray) -> None:
-        now = self.get_clock().now().nanoseconds
-        for m in (msg, *queued(self._subs[1])):
-            self._command(self._filter.per_joint(np.asarray(m.data, float)), now)
+    def _on_voltage_commands(self, data: bytes) -> None:
+        self._intake(self._subs[1], data, decode_float64_multi_array,
+                     lambda values, now: self._command(self._filter.per_joint(values), now))
 
-    def _on_joint_commands(self, msg: JointState) -> None:
+    def _on_joint_commands(self, data: bytes) -> None:
+        self._intake(self._subs[2], data, self._decode_joint_commands, self._joint_command)
+
+    def _intake(self, sub, data: bytes, decode: Callable[[bytes], Any],
+                handle: Callable[[Any, int], None]) -> None:
+        """Decode and handle the message taken and every one already waiting on sub (a
+        burst of commands in one wake-up), all at this arrival instant."""
         now = self.get_clock().now().nanoseconds
-        for m in (msg, *queued(self._subs[2])):
-            if len(m.position) and not len(m.effort):  # a target, for a servo
-                if self._runner.servo is not None:
-                    self._target(m.name, np.asarray(m.position, float), now)
-                else:  # meant for a controller node in the graph: not a voltage command
-                    self._filter.counts['ignored_targets'] += 1
+        for raw in (data, *queued(sub)):
+            try:
+                message = decode(raw)
+            except UNDECODABLE:
+                self._command(self._filter.undecodable(sub.topic_name), now)
             else:
-                self._command(self._filter.by_name(m.name, np.asarray(m.effort, float)), now)
+                handle(message, now)
 
-    def _on_position(self, msg: Float64) -> None:
-        now = self.get_clock().now().nanoseconds
-        for m in (msg, *queued(self._position_sub)):
-            self._target(self._joints, np.full(len(self._joints), m.data), now)
+    def _joint_command(self, message: tuple, now: int) -> None:
+        _, joint_names, (position, _, effort) = message
+        if len(position) and not len(effort):  # a target, for a servo
+            if self._runner.servo is not None:
+                self._target(joint_names, position, now)
+            else:  # meant for a controller node in the graph: not a voltage command
+                self._filter.counts['ignored_targets'] += 1
+        else:
+            self._command(self._filter.by_name(joint_names, effort), now)
+
+    def _on_position(self, data: bytes) -> None:
+        self._intake(self._position_sub, data, decode_float64, lambda value, now: self._target(
+            self._joints, np.full(len(self._joints), value), now))
 
     def _target(self, joint_names, position: np.ndarray, now_ns: int) -> None:
         """A position target [m] by joint name, in servo mode."""
@@ -388,7 +404,8 @@ class PiezoStageNode(Node):
             return
         if self._position_sub is None:
             self._position_sub = self.create_subscription(Float64, names.POSITION,
-                                                          self._on_position, COMMAND_DEPTH)
+                                                          self._on_position, COMMAND_DEPTH,
+                                                          raw=True)
         old = self._runner.servo
         servo = Servo(config.compensator, config.gains, self._filter.voltage_min,
                       self._filter.voltage_max, self._runner.period_ns * 1e-9,

@@ -110,6 +110,10 @@ class CommandFilter:
                         f'clamped {u[over].tolist()} V to {clamped[over].tolist()} V '
                         f'for joint(s) {names}')
 
+    def undecodable(self, topic: str) -> Filtered:
+        """Bytes on topic that are no message of its type."""
+        return self._reject('undecodable', f'bytes on {topic} that are no message of its type')
+
     def _reject(self, kind: str, reason: str) -> Filtered:
         self.counts[kind] += 1
         return Filtered(None, None, Verdict.REJECTED, reason)
