@@ -242,3 +242,28 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
     step = np.max(np.abs(np.diff(r, axis=0)), axis=0)  # the grid's resolution
     assert np.all((values >= r.min(axis=0) - step) & (values <= r.max(axis=0) + step))
     assert np.ptp(values) > 50e-6
+
+
+def test_targets_that_cannot_be_used_are_refused_and_counted():
+    """Bytes that are no message, a non-finite position, an unknown joint: each refused,
+    counted (`bad_targets` in diagnostics) and logged; the target stays."""
+    from sensor_msgs.msg import JointState
+    from test_stage_node import HEADER, JUNK
+
+    with started() as (g, stage, probe):
+        ctl = controller(g)
+        position = probe.node.create_publisher(Float64, 'position', 10)
+        g.wait_for(lambda: position.get_subscription_count() > 0
+                   and probe.joint_commands.get_subscription_count() >= 2, what='the targets')
+        probe.tick(T0_NS + P_NS)
+        g.wait_for(lambda: ctl.servo is not None, what='the controller engaging')
+        position.publish(Float64(data=12e-6))
+        g.wait_for(lambda: ctl.servo.target[0] == 12e-6, what='a target')
+        bad = [(position, HEADER), (position, HEADER + bytes(4)),
+               (position, Float64(data=float('nan'))),
+               (probe.joint_commands, JointState(name=['other'], position=[1e-6]))]
+        bad += [(probe.joint_commands, junk) for junk in JUNK]
+        for pub, msg in bad:
+            pub.publish(msg)
+        g.wait_for(lambda: ctl.bad_targets == len(bad), what='the refusals')
+        assert ctl.servo.target[0] == 12e-6

@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_ros.core import names
-from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, float64_multi_array
+from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, decode_float64, float64_multi_array
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
 from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
@@ -79,8 +79,11 @@ class ControllerNode(Node):
         # raw, decoded here: a third of the cost of rclpy's conversion, at every sample
         self.create_subscription(JointState, names.JOINT_STATES, self._on_feedback,
                                  qos_profile_sensor_data, raw=True)
-        self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_targets, 10)
-        self.create_subscription(Float64, names.POSITION, self._on_position, 10)
+        self.bad_targets = 0  # targets refused: undecodable, unknown joints, not finite
+        self._decode_targets = JointStateDecoder()
+        self.create_subscription(JointState, names.JOINT_COMMANDS, self._on_targets, 10,
+                                 raw=True)
+        self.create_subscription(Float64, names.POSITION, self._on_position, 10, raw=True)
         self.create_timer(0.01, self._check_stale)
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -159,25 +162,38 @@ class ControllerNode(Node):
         self.get_logger().warning(f'refused a joint_states sample: {reason} '
                                   f'({self.bad_feedback} so far)', throttle_duration_sec=1.0)
 
-    def _on_targets(self, msg: JointState) -> None:
-        if self._servo is None or not len(msg.position):
+    def _on_targets(self, data: bytes) -> None:
+        try:
+            _, joint_names, (position, _, _) = self._decode_targets(data)
+        except UNDECODABLE:
+            self._refuse_target('undecodable joint_commands bytes')
+            return
+        if self._servo is None or not len(position):
             return
         index = {n: i for i, n in enumerate(self._joints)}
-        position = np.asarray(msg.position, float)
-        if len(msg.name) != position.size or any(n not in index for n in msg.name) or not \
-                np.all(np.isfinite(position)):
-            self.get_logger().warning(f'rejected targets {list(msg.name)}: unknown joint, '
-                                      'wrong length or not finite', throttle_duration_sec=1.0)
+        if len(joint_names) != position.size or any(n not in index for n in joint_names) or \
+                not np.isfinite(position).all():
+            self._refuse_target(f'targets {joint_names}: unknown joint, wrong length or not '
+                                'finite')
             return
-        self._servo.target[[index[n] for n in msg.name]] = position
+        self._servo.target[[index[n] for n in joint_names]] = position
 
-    def _on_position(self, msg: Float64) -> None:
+    def _on_position(self, data: bytes) -> None:
+        try:
+            value = decode_float64(data)
+        except UNDECODABLE:
+            self._refuse_target('undecodable position bytes')
+            return
         if self._servo is not None:
-            if math.isfinite(msg.data):
-                self._servo.target[:] = msg.data
+            if math.isfinite(value):
+                self._servo.target[:] = value
             else:
-                self.get_logger().warning('rejected a non-finite position target',
-                                          throttle_duration_sec=1.0)
+                self._refuse_target('a non-finite position target')
+
+    def _refuse_target(self, reason: str) -> None:
+        self.bad_targets += 1
+        self.get_logger().warning(f'rejected {reason} ({self.bad_targets} so far)',
+                                  throttle_duration_sec=1.0)
 
     def _check_stale(self) -> None:
         if self._servo is None or self.stale or not self._period_s:
@@ -193,6 +209,7 @@ class ControllerNode(Node):
     def _publish_diagnostics(self) -> None:
         values = {'stale': int(self.stale), 'stale_events': self.stale_events,
                   'feedback_gaps': self.feedback_gaps, 'bad_feedback': self.bad_feedback,
+                  'bad_targets': self.bad_targets,
                   'foreign_feedback': self.foreign_feedback,
                   'commands_sent': self.commands_sent, 'period_s': self._period_s,
                   'targets_clamped': self._servo.targets_clamped if self._servo else 0}
