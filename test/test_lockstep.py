@@ -101,3 +101,50 @@ def test_a_callback_that_keeps_publishing_to_itself_is_stopped_with_a_reason(sim
     pub.publish(Float64(data=1.0))
     with pytest.raises(LockstepError, match='did not settle within 1 s'):
         sim.advance(0.001)
+
+
+def test_the_sim_sets_the_clocks_and_publishes_clock_to_your_listeners(sim):
+    """The nodes' time sources get each step from the sim directly, also after
+    use_sim_time is set anew (their /clock subscription is taken over again); a node of
+    yours that subscribes to /clock still hears every step within it."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.time import Time
+    from rosgraph_msgs.msg import Clock
+
+    stage = sim.stage(rate_hz=2000.0)
+    states = sim.collect('joint_states')
+    listener = sim.add(Node('listener'))
+    heard = []
+    listener.create_subscription(
+        Clock, '/clock', lambda m: heard.append(Time.from_msg(m.clock).nanoseconds), 100)
+    sim.advance(0.0025)
+    stage.set_parameters([Parameter('use_sim_time', value=False)])
+    stage.set_parameters([Parameter('use_sim_time', value=True)])  # subscribes again
+    sim.advance(0.0025)
+    assert heard == [500_000 * k for k in range(1, 11)]
+    assert listener.get_clock().now().nanoseconds == stage.get_clock().now().nanoseconds
+    assert stage.get_clock().now().nanoseconds == 5_000_000
+    assert '/clock' not in [s.topic_name for s in stage.subscriptions]
+    assert np.allclose(states.joint_states().t, np.arange(1, 11) * 5e-4, rtol=0, atol=1e-12)
+
+
+def test_what_the_test_does_between_steps_happens_before_the_clock_moves(sim):
+    """A command sent between steps takes effect at the time it was sent, and a timer made
+    between steps (the stage's, anew on each use_sim_time set) fires once a step: made
+    while the clock moved, the executor would take it in and dispatch it twice."""
+    from rclpy.parameter import Parameter
+
+    stage = sim.stage(rate_hz=1000.0)
+    states, applied = sim.collect('joint_states'), sim.collect('applied_commands')
+    volts = sim.node.create_publisher(Float64, 'voltage', 10)
+    sim.advance(0.003)
+    for k in range(5):
+        stage.set_parameters([Parameter('use_sim_time', value=True)])  # a new tick timer
+        volts.publish(Float64(data=10.0 + k))
+        sim.advance(0.002)
+    assert np.allclose(states.joint_states().t, np.arange(1, 14) * 1e-3, rtol=0, atol=1e-12)
+    a = applied.joint_states()
+    moved = a.effort[:, 0] >= 10.0
+    assert np.allclose(a.t[moved], [0.003, 0.005, 0.007, 0.009, 0.011], rtol=0, atol=1e-12)
+    assert np.array_equal(a.effort[moved, 0], 10.0 + np.arange(5))

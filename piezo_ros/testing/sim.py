@@ -1,22 +1,22 @@
 """`Sim`: the virtual stage and a user's own nodes in deterministic lockstep, in-process.
 
 One rclpy context (the default one, so that any node class works unchanged) on a DDS
-domain of the test's own, one executor, and a simulated clock that this object publishes
-on /clock. `advance` steps the clock by whole periods; after each step it runs every
-callback that became ready (the nodes' clock updates, their due timers, and every
-message published in response, hop after hop) until none is left. Only then does the
-next step begin, so a run depends on simulated time alone: the same test gives the same
-messages on any machine load.
+domain of the test's own, one executor, and a simulated clock that this object sets on
+every node (and publishes on /clock for anything else that listens). `advance` steps the
+clock by whole periods; after each step it runs every callback that became ready (the
+due timers, and every message published in response, hop after hop) until none is left.
+Only then does the next step begin, so a run depends on simulated time alone: the same
+test gives the same messages on any machine load.
 
 Messages cross DDS: in one process Fast DDS hands a message to each reliable reader's
 history as it is published, and the reader's event joins the executor's queue then. The
 executor is rclpy's EventsExecutor (its queue is in order, and it runs about twice as fast
-as the SingleThreadedExecutor). A step is over when every node's clock shows it (the time
-sources listen to /clock best effort, which arrives a little later), the queue has been run
-until it is empty, and no timer of any node is due.
+as the SingleThreadedExecutor). A step is over when the queue has been run until it is
+empty and no timer of any node is due.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 import time
@@ -24,6 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from builtin_interfaces.msg import Time as TimeMsg
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -39,6 +40,8 @@ from piezo_ros.testing.domains import DomainLease
 DISCOVERY_TIMEOUT_S = 20.0  # wall time for nodes of one process to find each other
 SETTLE_TIMEOUT_S = 30.0  # wall time one step may take before the sim gives up
 WATCH_PERIOD_S = 0.5  # wall time between the checks of that, also while the queue runs
+TIMER_SLACK_NS = 1  # of the thread that steps, while the sim runs (see _timer_slack)
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30  # linux/prctl.h
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -60,6 +63,7 @@ class Sim:
         self._lease = DomainLease.acquire()
         self.domain_id = self._lease.domain_id
         self._env = {k: os.environ.get(k) for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE',)}
+        self._slack_ns = _timer_slack(TIMER_SLACK_NS)
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         if rclpy.ok():
             self._release()
@@ -82,6 +86,7 @@ class Sim:
         self._ns = 0
         self._period_ns = None if period_s is None else _to_ns(period_s, 'period_s')
         self._matched: set[tuple[int, ...]] = set()
+        self._sources: list[Any] = []  # the nodes' rclpy TimeSources (_take_clocks)
         self._recorders: list[Node] = []
 
     # --- time ------------------------------------------------------------------------
@@ -107,15 +112,34 @@ class Sim:
         if abs(steps - round(steps)) > 1e-6:
             raise ValueError(f'advance({seconds}) is not a whole number of {period * 1e-9} s '
                              'periods')
-        for _ in range(round(steps)):
-            self.step()
+        for k in range(round(steps)):
+            self._step(between=k == 0)
 
     def step(self) -> None:
-        """One period: publish the clock, then run everything it sets off to quiescence."""
+        """One period: set the clocks, then run everything it sets off to quiescence."""
+        self._step(between=True)
+
+    def _step(self, between: bool) -> None:
+        """between: the test may have run since the last step."""
         self._connect()
-        self._ns += self._period_ns or 1_000_000
-        self._clock_pub.publish(clock(self._ns))  # bytes: half the cost of the message
-        self._settle()
+        self._deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        try:
+            if between:  # what it did (messages, entities, parameters) is handled at the
+                # time it did it, before the clock moves; else the last step left the queue
+                # empty
+                self._run_queue()
+            self._ns += self._period_ns or 1_000_000
+            if self._clock_pub.get_subscription_count():  # anything else that listens
+                self._clock_pub.publish(clock(self._ns))  # bytes: half a message's cost
+            tick = Clock(clock=TimeMsg(sec=self._ns // 1_000_000_000,
+                                       nanosec=self._ns % 1_000_000_000))
+            for source in self._sources:
+                source.clock_callback(tick)
+            self._run_step()
+        finally:  # also when a callback raised: the watch is for the step under way only
+            self._deadline = math.inf
+            if self._never.done():
+                self._never = Future()
 
     def run_until(self, predicate: Callable[[], bool], timeout_s: float,
                   what: str = 'the condition') -> float:
@@ -211,8 +235,10 @@ class Sim:
                    f'{entity.topic_name} to match {count} endpoint(s)')
 
     def _connect(self) -> None:
-        """Before the first step after a change: every publisher of the sim's nodes matched
-        to every subscription of theirs on its topic (discovery takes wall time)."""
+        """Before the first step after a change: the nodes' clocks taken over, and every
+        publisher of the sim's nodes matched to every subscription of theirs on its topic
+        (discovery takes wall time)."""
+        self._take_clocks()
         nodes = [self._own] + self._nodes
         key = tuple(id(n) for n in nodes) + tuple(
             len(list(n.subscriptions)) + len(list(n.publishers)) for n in nodes)
@@ -238,6 +264,25 @@ class Sim:
                     f'the publishers of {sub.topic_name} to match')
         self._matched = {key}
 
+    def _take_clocks(self) -> None:
+        """Each node's time source gets the step from the sim directly, not from /clock.
+
+        Its /clock subscription is best effort, which Fast DDS does not hand over as it is
+        published: each step would wait for two deliveries, and a late one could set a
+        clock back. The sim calls the callback rclpy's TimeSource has for /clock instead
+        (time_source.py), so the node's clocks, their jump callbacks and timers see what
+        a /clock message would give them. A time source that subscribes again (use_sim_time
+        set anew) is taken over again before the next step.
+        """
+        self._sources = []
+        for node in self._nodes:
+            source = node._time_source
+            if source._clock_sub is not None:
+                node.destroy_subscription(source._clock_sub)
+                source._clock_sub = None
+            if source.ros_time_is_active:
+                self._sources.append(source)
+
     def _wait(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
         while not condition():
@@ -245,39 +290,27 @@ class Sim:
                 raise LockstepError(f'timed out after {timeout_s:g} s (wall) waiting for {what}')
             self.executor.spin_once(timeout_sec=0.005)
 
-    def _settle(self) -> None:
-        """Spin until the queue is empty with no timer due."""
-        self._deadline = time.monotonic() + SETTLE_TIMEOUT_S
-        try:
-            self._run_step()
-        finally:  # also when a callback raised: the watch is for the step under way only
-            self._deadline = math.inf
-            if self._never.done():
-                self._never = Future()
-
     def _run_step(self) -> None:
+        """Run the queue until it is empty with no timer due. A timer on the nodes' clocks
+        is queued by the clock's jump; one on another clock (steady, system) comes from the
+        executor's delay thread: wait for it."""
         timers = [t for n in self._nodes for t in n.timers]
-        # /clock reaches the nodes' time sources best effort, which is not handed over as it
-        # is published: wait until every node's clock shows the step
-        behind = [n.get_clock() for n in self._nodes]  # none can show it before a spin
-        while behind:  # now() costs 6 us: ask each clock only until it shows the step
-            self.executor.spin_once(timeout_sec=0.0)
-            self._check()
-            behind = [c for c in behind if c.now().nanoseconds < self._ns]
         while True:
-            # everything queued, and what it publishes in turn, hop after hop: with a zero
-            # timeout the EventsExecutor runs its queue until it is empty
-            self.executor.spin_until_future_complete(self._never, timeout_sec=0.0)
-            self._check()
+            self._run_queue()
             if not any(t.is_ready() for t in timers):
                 return
-            # a due timer's event comes from the executor's timer thread: wait for it
             self.executor.spin_once(timeout_sec=0.001)
             self._check()
 
+    def _run_queue(self) -> None:
+        """Everything queued, and what it publishes in turn, hop after hop: with a zero
+        timeout the EventsExecutor runs its queue until it is empty."""
+        self.executor.spin_until_future_complete(self._never, timeout_sec=0.0)
+        self._check()
+
     def _watch(self) -> None:
         """Stop a queue that keeps running past the step's deadline (a callback that keeps
-        publishing to itself would otherwise hold `_settle` for ever)."""
+        publishing to itself would otherwise hold `_step` for ever)."""
         if time.monotonic() > self._deadline and not self._never.done():
             self._never.set_result(None)
 
@@ -306,12 +339,26 @@ class Sim:
             self._release()
 
     def _release(self) -> None:
+        _timer_slack(self._slack_ns)
         for k, v in self._env.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
         self._lease.release()
+
+
+def _timer_slack(ns: int) -> int:
+    """Set this thread's timer slack (Linux); the one it had.
+
+    The executor's spin with a zero timeout ends in a timed wait on a condition variable,
+    and the kernel may extend any timed wait by the thread's slack, 50 us by default: an
+    empty spin took 62-81 us here, 13 us with 1 ns of slack. A step spins two or three
+    times."""
+    libc = ctypes.CDLL(None)
+    old = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+    libc.prctl(PR_SET_TIMERSLACK, ns, 0, 0, 0)
+    return old
 
 
 def _to_ns(seconds: float, what: str) -> int:
