@@ -5,13 +5,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 
 from benchmarks.common import QUICK, write_table
-from benchmarks.procs import Probe
 from piezo_ros.cli.processes import child_env
 from piezo_ros.testing.domains import DomainLease
 
@@ -23,81 +21,70 @@ BARE = ('import rclpy\nfrom rclpy.node import Node\nfrom std_msgs.msg import Flo
         'n.create_timer(0.001, lambda: p.publish(Float64(data=1.0)))\nrclpy.spin(n)\n')
 
 
-def _time_to(argv: list[str], make_ready, leases: list[DomainLease]) -> float:
-    """Seconds from exec to ready() turning true while a probe spins: each run on a DDS
-    domain not used before in this table, with a new probe, as a first start on an empty
-    graph (the lease is kept in leases). With one probe for all the runs on one domain,
-    half of them waited 2-3 s for a later announcement (the probe heard the new participant
-    late, also after the last one had left cleanly), and so did whole rows with a new probe
-    on a domain reused from run to run. On a new domain each time, such a wait still comes
-    now and then (the max column), not in most runs."""
+PROBE_PROFILE = Path(__file__).with_name('startup_probe.xml')
+
+
+def _time_to(argv: list[str], ready: list[str], leases: list[DomainLease]) -> float:
+    """Seconds from exec until a probe process (benchmarks/startup_probe.py, arguments
+    `ready`) heard the first message or saw the subscription: each run on a DDS domain not
+    used before in this table, with a new probe, as a first start on an empty graph (the
+    lease is kept in leases).
+
+    The probe announces itself for 4 s after it starts (startup_probe.xml, its process
+    only; the executables run with Fast DDS's defaults). With the default 5 announcements
+    in its first 0.5 s, an executable that took longer to create its participant than the
+    bare node (0.3 s) waited 3.1-3.6 s in about a third of the runs: in LOCALHOST
+    discovery the late joiner's own announcements often do not get it found, and the
+    probe's next one comes 3 s after the fifth. Two bare rclpy processes do the same (a
+    listener started 1 s before a bare publisher heard it after 3.5 s in 2 of 6 tries).
+    """
     lease = DomainLease.acquire()
     leases.append(lease)
-    probe = Probe('startup_probe', domain_id=lease.domain_id)
+    env = child_env() | {'ROS_DOMAIN_ID': str(lease.domain_id)}
+    probe = subprocess.Popen(
+        [sys.executable, '-m', 'benchmarks.startup_probe', *ready], stdout=subprocess.PIPE,
+        text=True, env=env | {'FASTRTPS_DEFAULT_PROFILES_FILE': str(PROBE_PROFILE)})
     try:
-        ready = make_ready(probe)
-        env = child_env() | {'ROS_DOMAIN_ID': str(lease.domain_id)}
+        if probe.stdout.readline().strip() != 'ready':
+            raise RuntimeError(f'the start-up probe did not start (exit {probe.wait()})')
         start = time.monotonic()
         proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 env=env)
         try:
-            probe.spin_until(ready, 30.0, ' '.join(argv[-3:]))
-            return time.monotonic() - start
+            line = probe.stdout.readline().strip()
+            if line in ('timeout', ''):
+                raise TimeoutError(f'timed out waiting for {" ".join(argv[-3:])}')
+            return float(line) - start
         finally:
             proc.terminate()
             proc.wait(timeout=20)
     finally:
-        probe.close()
-
-
-class _Heard:
-    """Ready when the probe has received a message on topic."""
-
-    def __init__(self, probe: Probe, topic: str, msg_type) -> None:
-        self.probe, self.count = probe, 0
-        probe.node.create_subscription(msg_type, topic, self._on, 10)
-
-    def _on(self, _msg) -> None:
-        self.count += 1
-
-    def __call__(self) -> bool:
-        return self.count > 0
-
-
-class _Matched:
-    """Ready when something subscribes to the probe's publisher (a recorder)."""
-
-    def __init__(self, probe: Probe, topic: str) -> None:
-        self.probe = probe
-        self.pub = probe.node.create_publisher(Float64, topic, 10)
-
-    def __call__(self) -> bool:
-        return self.pub.get_subscription_count() > 0
+        probe.kill()
+        probe.wait()
 
 
 def main() -> None:
     exe = [sys.executable, '-m']
     cases = {
         'bare rclpy node (baseline)': ([sys.executable, '-c', BARE],
-                                       lambda probe: _Heard(probe, 'bare', Float64)),
+                                       ['heard', 'bare', 'float64']),
         'piezo_stage: first joint_states': (exe + ['piezo_ros.nodes.stage', '--ros-args', '-p',
                                                    'realtime_priority:=0'],
-                                            lambda probe: _Heard(probe, 'joint_states',
-                                                                 JointState)),
+                                            ['heard', 'joint_states', 'joint_states']),
         'piezo_waveform: first voltage': (exe + ['piezo_ros.nodes.waveform', '--ros-args', '-p',
                                                  'realtime_priority:=0'],
-                                          lambda probe: _Heard(probe, 'voltage', Float64)),
+                                          ['heard', 'voltage', 'float64']),
     }
     rows, leases = [], []
     try:
-        for name, (argv, make_ready) in cases.items():
-            rows.append(_row(name, [_time_to(argv, make_ready, leases) for _ in range(RUNS)]))
+        for name, (argv, ready) in cases.items():
+            rows.append(_row(name, [_time_to(argv, ready, leases) for _ in range(RUNS)]))
         times = []
         for _ in range(RUNS):
             with tempfile.TemporaryDirectory() as tmp:
                 argv = exe + ['piezo_ros.nodes.recorder', '--ros-args', '-p',
                               f'output:={tmp}/bag', '-p', 'topics:=[startup]']
-                times.append(_time_to(argv, lambda probe: _Matched(probe, 'startup'), leases))
+                times.append(_time_to(argv, ['matched', 'startup'], leases))
         rows.append(_row('piezo_recorder: subscribed to record', times))
     finally:
         for lease in leases:
@@ -108,9 +95,13 @@ def main() -> None:
     write_table('startup', f'Start-up, exec to ready (median and max of {RUNS})',
                 ['executable', 'median [s]', 'max [s]', 'median - bare node [s]',
                  f'runs over {TARGET_S:g} s'], rows,
-                'Ready: a probe in this process heard the first message, or (recorder) saw '
-                'its subscription to the probe\'s topic; discovery included. Each run on a DDS '
-                'domain not used before in the table, with a new probe, as a first start. '
+                'Ready: a probe process, started just before, heard the first message, or '
+                '(recorder) saw its subscription to the probe\'s topic; discovery included. '
+                'Each run on a DDS domain not used before in the table, with a new probe, as a '
+                'first start. The probe announces itself every 100 ms for its first 4 s '
+                '(benchmarks/startup_probe.xml; Fast DDS\'s default stops after 0.5 s, and a '
+                'later joiner then waited up to 3 s for the next announcement in about a '
+                'third of the runs, as any rclpy node does in LOCALHOST discovery). '
                 f'Target: every executable within {TARGET_S:g} s (median).')
 
 
