@@ -83,11 +83,11 @@ def main() -> None:
                   f'{max(speed):.2f}', f'{min(step):.0f}-{max(step):.0f}', '>= 2x real time'],
                  ['the same nodes spun in wall time (EventsExecutor)', '1 (by definition)',
                   f'{cpu_step:.0f} CPU ({100 * cpu_share:.0f} % of a core)', '']],
-                'Each step: /clock to both nodes, the stage\'s tick and joint_states, the '
-                'controller\'s voltage_commands back, all through DDS in one process, the '
-                'executor\'s queue run until it is empty. The wall-time row is the CPU the '
-                'same work costs when the nodes are spun normally: the difference per step is '
-                'the lockstep\'s own overhead (the two /clock deliveries and the wait for them).')
+                'Each step: the sim sets both nodes\' clocks, then the stage\'s tick and '
+                'joint_states, the controller\'s voltage_commands back, all through DDS in '
+                'one process, the executor\'s queue run until it is empty. The wall-time row '
+                'is the CPU the same work costs when the nodes are spun normally, timers and '
+                'waits included.')
 
 
 if __name__ == '__main__':
