@@ -31,6 +31,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from rclpy.time_source import TimeSource
 from rosgraph_msgs.msg import Clock
 
 from piezo_ros.core.cdr import clock
@@ -86,7 +87,7 @@ class Sim:
         self._ns = 0
         self._period_ns = None if period_s is None else _to_ns(period_s, 'period_s')
         self._matched: set[tuple[int, ...]] = set()
-        self._sources: list[Any] = []  # the nodes' rclpy TimeSources (_take_clocks)
+        self._sources: list[TimeSource] = []  # the nodes' (_take_clocks)
         self._recorders: list[Node] = []
 
     # --- time ------------------------------------------------------------------------
