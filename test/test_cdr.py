@@ -1,5 +1,5 @@
-"""The JointState bytes the stage publishes, read back by rclpy's own deserializer (the
-rmw's) and by an independent one (rosbags).
+"""The bytes the nodes publish and take (JointState, the commands, Clock, DiagnosticArray),
+read back by rclpy's own deserializer (the rmw's) and by an independent one (rosbags).
 
 They are not compared with rclpy's serialize_message byte for byte: that leaves the padding
 uninitialised and sizes the buffer by an estimate, so its tail holds a few stray bytes.
@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
@@ -18,7 +19,7 @@ from std_msgs.msg import Float64MultiArray
 
 from piezo_ros.core.cdr import (JointStateDecoder, JointStateEncoder, clock, decode_float64,
                                 decode_float64_multi_array, decode_joint_state,
-                                float64_multi_array)
+                                diagnostic_array, float64_multi_array)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 NAMES = st.lists(st.text(st.characters(codec='utf-8', exclude_characters='\x00'), max_size=9),
@@ -140,3 +141,27 @@ def test_the_stage_reads_commands_as_rmw_and_rosbags_write_them(
     raw = TYPESTORE.serialize_cdr(t['std_msgs/msg/Float64'](data=value), 'std_msgs/msg/Float64',
                                   little_endian=little)
     assert decode_float64(bytes(raw)) == value
+
+
+TEXT = st.text(st.characters(codec='utf-8', exclude_characters='\x00'), max_size=9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(t_ns=st.integers(0, 2**31 * 1_000_000_000 - 1), level=st.integers(0, 3),
+       texts=st.tuples(TEXT, TEXT, TEXT),
+       values=st.dictionaries(TEXT, st.one_of(TEXT, st.integers(), FLOATS), max_size=6))
+def test_the_diagnostics_bytes_read_back_through_the_rmw_and_rosbags(
+        t_ns, level, texts, values):
+    """Every string length (so every padding), empty fields and non-ASCII text."""
+    name, message_text, hardware_id = texts
+    raw = diagnostic_array(t_ns, level, name, message_text, hardware_id, values)
+    expected = DiagnosticArray(status=[DiagnosticStatus(
+        level=bytes([level]), name=name, message=message_text, hardware_id=hardware_id,
+        values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])])
+    expected.header.stamp.sec, expected.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    assert deserialize_message(raw, DiagnosticArray) == expected
+    other = TYPESTORE.deserialize_cdr(raw, 'diagnostic_msgs/msg/DiagnosticArray')
+    assert (other.header.stamp.sec, other.header.stamp.nanosec) == divmod(t_ns, 1_000_000_000)
+    (status,) = other.status
+    assert (status.level, status.name, status.message, status.hardware_id) == (level, *texts)
+    assert {kv.key: kv.value for kv in status.values} == {k: str(v) for k, v in values.items()}

@@ -1,5 +1,6 @@
 """The messages of the per-tick path in CDR (XCDR1): sensor_msgs/JointState both ways,
-std_msgs/Float64MultiArray both ways, std_msgs/Float64 read and rosgraph_msgs/Clock written.
+std_msgs/Float64MultiArray both ways, std_msgs/Float64 read, rosgraph_msgs/Clock and
+diagnostic_msgs/DiagnosticArray written.
 
 The stage publishes these bytes (rclpy's `publish` takes serialized bytes) instead of a
 message object: rclpy converts a JointState field by field on every publish, about 7 us
@@ -15,7 +16,7 @@ its elements, and a string a uint32 length that includes the terminating NUL.
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -48,6 +49,30 @@ def float64_multi_array(values: np.ndarray) -> bytes:
 def clock(t_ns: int) -> bytes:
     """A serialized rosgraph_msgs/Clock at t_ns [ns]."""
     return ENCAPSULATION_LE + struct.pack('<iI', *divmod(int(t_ns), 1_000_000_000))
+
+
+def diagnostic_array(t_ns: int, level: int, name: str, message: str, hardware_id: str,
+                     values: Mapping[str, object]) -> bytes:
+    """A serialized diagnostic_msgs/DiagnosticArray stamped t_ns [ns] with one status of
+    this level (0 OK, 1 WARN, 2 ERROR) and these values (as str()).
+
+    A node publishes it once a second between its ticks: built as a message of twenty
+    KeyValues and converted by rclpy, it cost 180 us of the executor thread here, a fifth
+    of a 1 kHz period; these bytes cost a third of that.
+    """
+    # stamp, an empty header.frame_id, one status, its level (an octet) padded to 4
+    head = ENCAPSULATION_LE + struct.pack('<iII4xIB3x', *divmod(int(t_ns), 1_000_000_000), 1, 1,
+                                          level)
+    return b''.join([head, *map(_string4, (name, message, hardware_id)),
+                     struct.pack('<I', len(values)),
+                     *(_string4(str(x)) for item in values.items() for x in item)])
+
+
+def _string4(text: str) -> bytes:
+    """A CDR string that starts 4-aligned, padded to end so: what follows each string of a
+    DiagnosticArray is a uint32 or a string (and after the last, padding is allowed)."""
+    data = text.encode()
+    return struct.pack('<I', len(data) + 1) + data + bytes(1 + -(len(data) + 1) % 4)
 
 
 class JointStateEncoder:

@@ -5,7 +5,6 @@ import math
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -17,6 +16,7 @@ from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
 from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
                                          StageParams, joint_limits)
+from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
 from piezo_ros.nodes.spin import run
 
@@ -73,7 +73,7 @@ class ControllerNode(Node):
         self.feedback_gaps = 0  # samples after an outage, where the loop took over anew
         self.commands_sent = 0
         self._pub = self.create_publisher(Float64MultiArray, names.VOLTAGE_COMMANDS, 10)
-        self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self._pub_diag = diagnostics_publisher(self)
         self.bad_feedback = 0  # samples refused: undecodable, or positions unfit to use
         self.foreign_feedback = 0  # samples ignored: other joints, or out of order
         # raw, decoded here: a third of the cost of rclpy's conversion, at every sample
@@ -213,14 +213,8 @@ class ControllerNode(Node):
                   'foreign_feedback': self.foreign_feedback,
                   'commands_sent': self.commands_sent, 'period_s': self._period_s,
                   'targets_clamped': self._servo.targets_clamped if self._servo else 0}
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if self.stale else DiagnosticStatus.OK,
-            name=self.get_fully_qualified_name(), hardware_id='piezo_controller',
-            message='feedback stale' if self.stale else 'ok',
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+        publish_status(self, self._pub_diag, WARN if self.stale else OK,
+                       'feedback stale' if self.stale else 'ok', 'piezo_controller', values)
 
 
 def _unfit(joints: list[str], values: np.ndarray, field: str) -> str:

@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration, Infinite
 from rclpy.node import Node
@@ -28,6 +27,7 @@ from piezo_ros.core.bag.copies import CopyFilter, sample_key
 from piezo_ros.core.bag.metadata import qos_yaml
 from piezo_ros.core.bag.sequence import SequenceGaps
 from piezo_ros.core.model.params import ParameterError
+from piezo_ros.nodes.diagnostics import ERROR, OK, diagnostics_publisher, publish_status
 from piezo_ros.nodes.intake import queued_with_info, wants_info, with_info
 from piezo_ros.nodes.params import declare
 from piezo_ros.nodes.spin import run
@@ -128,7 +128,7 @@ class RecorderNode(Node):
             'host': socket.gethostname(), 'started_ns': str(self.get_clock().now().nanoseconds),
             'parameters': json.dumps(self._p)})
         self.create_service(Trigger, 'stop', self._on_stop)
-        self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self._pub_diag = diagnostics_publisher(self)
         self._discover()
         self.create_timer(self._p['discovery_period_s'], self._discover)
         self.create_timer(0.1, self._check_writing)
@@ -370,15 +370,9 @@ class RecorderNode(Node):
                   **{f'{t} last sequence number': g.last for t, g in sorted(self._gaps.items())
                      if g is not None and g.last is not None}}
         closed = self.finished.done()
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.ERROR if error is not None else DiagnosticStatus.OK,
-            name=self.get_fully_qualified_name(), hardware_id=str(self._writer.path),
-            message=(f'writing failed: {error}' if error is not None else
-                     'closed' if closed else 'recording'),
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+        publish_status(self, self._pub_diag, ERROR if error is not None else OK,
+                       f'writing failed: {error}' if error is not None else
+                       'closed' if closed else 'recording', str(self._writer.path), values)
 
     def _check_writing(self) -> None:
         if not self.finished.done() and self._writer.error is not None:

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -28,6 +27,7 @@ from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, VOL
                                          validate_joint_names, validate_rate)
 from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.core.model.stage import PiezoStage
+from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
@@ -166,7 +166,7 @@ class PiezoStageNode(Node):
         # serialized here: rclpy's conversion of a JointState costs more than the tick
         self._encoder = JointStateEncoder(self._joints)
         self._no_values, self._zeros = np.empty(0), np.zeros(len(self._joints))
-        self._pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self._pub_diag = diagnostics_publisher(self)
         # taken as bytes and decoded here: half of rclpy's conversion, and bytes that are no
         # message are refused and counted (rclpy drops them without a word)
         self._decode_joint_commands = JointStateDecoder()
@@ -432,14 +432,9 @@ class PiezoStageNode(Node):
                   'applied_voltage_v': float(u[0]), 'applied_voltage_min_v': float(u.min()),
                   'applied_voltage_max_v': float(u.max()), 'scheduling': scheduling()}
         ok = not (f.rejected or f.clamped)
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
-            name=self.get_fully_qualified_name(), hardware_id='piezo_stage (simulated)',
-            message='ok' if ok else 'commands rejected or clamped',
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        array_msg = DiagnosticArray(status=[status])
-        array_msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(array_msg)
+        publish_status(self, self._pub_diag, OK if ok else WARN,
+                       'ok' if ok else 'commands rejected or clamped', 'piezo_stage (simulated)',
+                       values)
 
 
 def _period_ns(rate_hz: float) -> int:
