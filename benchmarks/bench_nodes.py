@@ -63,17 +63,19 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
         probe.spin_until(lambda: len(received) > 10 and len(diag) > 0, 30.0, 'the stage')
         first = len(diag)
         floor = start_floor(rate_hz, priority)  # the same window, the same machine stalls
-        t_start = time.monotonic_ns()
+        # the window on the rmw's clock (source timestamps): what was published in it,
+        # however late the probe takes it (a stall at the window's start once gave 1.05)
+        t_start = time.time_ns()
         cpu0 = cpu_seconds(proc.pid)
         probe.spin_for(WINDOW_S)
-        t_end = time.monotonic_ns()
+        t_end = time.time_ns()
         cpu = (cpu_seconds(proc.pid) - cpu0) / WINDOW_S
         probe.spin_until(lambda: len(diag) > first + WINDOW_S, 5.0, 'diagnostics')
         window = diag[first - 1:]
     finally:
         probe.close()
         stop(proc)
-    inside = np.asarray([r for r in received if t_start <= r[0] < t_end])
+    inside = np.asarray([r for r in received if t_start <= r[1] < t_end])
     stamps, seq, arrived = inside[:, 1], inside[:, 2], inside[:, 3]
     consecutive = np.diff(seq) == 1  # periods between messages the probe got both of
     periods = np.diff(stamps)[consecutive] * 1e-6
@@ -114,7 +116,8 @@ def timing_table() -> None:
                  'clock span [s]', 'clock - model time: first [ms]', 'last [ms]', 'max [ms]',
                  'stage CPU [cores]'], rows,
                 'Published: the span of DDS publication sequence numbers of `displacement` '
-                'seen by a probe in another process within the window; periods: the '
+                'published within the window (by source timestamp), as seen by a probe in '
+                'another process; periods: the '
                 'publisher\'s DDS source timestamps of consecutive messages; arrival p99: '
                 'the same periods as received by the probe\'s DDS reader (rmw received '
                 'timestamps: adds transport jitter). The probe takes serialized messages, all '
