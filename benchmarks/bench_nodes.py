@@ -23,18 +23,26 @@ from piezo_ros.nodes.spin import RCLError
 
 WINDOW_S = 2.0 if QUICK else 10.0
 PRIORITY = 50  # the stage's default realtime_priority
+# the floor process starts this long before its window and the stage's: within its
+# interpreter's start-up, a window opened at its exec held 14 of the stage's 20 late ticks
+FLOOR_LEAD_S = 0.5
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def start_floor(rate_hz: float, priority: int) -> subprocess.Popen:
-    """The bare sleep loop at this rate and priority, for WINDOW_S, as a process."""
+def start_floor(rate_hz: float, priority: int) -> tuple[subprocess.Popen, int]:
+    """The bare sleep loop at this rate and priority, as a process, and the instant
+    [monotonic ns] its window of WINDOW_S opens: FLOOR_LEAD_S from now, after its start-up."""
+    start_ns = time.monotonic_ns() + round(FLOOR_LEAD_S * 1e9)
     return subprocess.Popen([sys.executable, '-m', 'benchmarks.sleep_loop', str(rate_hz),
-                             str(priority), str(WINDOW_S)], stdout=subprocess.PIPE, text=True)
+                             str(priority), str(WINDOW_S), str(start_ns)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), start_ns
 
 
 def floor_result(proc: subprocess.Popen) -> dict:
     """Fraction of ticks and periods of a sleep loop started by start_floor."""
-    out, _ = proc.communicate(timeout=WINDOW_S + 30.0)
+    out, err = proc.communicate(timeout=WINDOW_S + 30.0)
+    if proc.returncode:
+        raise RuntimeError(err.strip() or f'sleep_loop exited with {proc.returncode}')
     return json.loads(out)
 
 
@@ -58,20 +66,22 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
     try:
         probe.count_arrivals(msg_type, topic, qos, received)
         diag = _diagnostics(probe)
-        # one diagnostics message before the window is what the counts start from (they
-        # come at 1 Hz: waiting for a second one cost a second a row)
         probe.spin_until(lambda: len(received) > 10 and len(diag) > 0, 30.0, 'the stage')
+        floor, open_ns = start_floor(rate_hz, priority)  # the same window, the same stalls
+        probe.spin_for(FLOOR_LEAD_S - 0.02)
+        time.sleep(max(0.0, (open_ns - time.monotonic_ns()) * 1e-9))
+        # the stage's own counts: over the diagnostics messages (1 Hz) from the window's
+        # opening on, the floor's start-up left out as from the rest
         first = len(diag)
-        floor = start_floor(rate_hz, priority)  # the same window, the same machine stalls
         # the window on the rmw's clock (source timestamps): what was published in it,
-        # however late the probe takes it (a stall at the window's start once gave 1.05)
+        # however late the probe takes it
         t_start = time.time_ns()
         cpu0 = cpu_seconds(proc.pid)
         probe.spin_for(WINDOW_S)
         t_end = time.time_ns()
         cpu = (cpu_seconds(proc.pid) - cpu0) / WINDOW_S
         probe.spin_until(lambda: len(diag) > first + WINDOW_S, 5.0, 'diagnostics')
-        window = diag[first - 1:]
+        window = diag[first:]
     finally:
         probe.close()
         stop(proc)
