@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from catkin_pkg.package import parse_package
 
 REPO = Path(__file__).resolve().parents[1]
@@ -66,3 +67,14 @@ def test_ros2_control_snippet_is_wired_to_the_stage_topics():
     assert [c.get('name') for c in macro.findall('command_interface')] == ['effort']
     assert [s.get('name') for s in macro.findall('state_interface')] == [
         'position', 'velocity', 'effort']
+
+
+@pytest.mark.parametrize('module', ['stage', 'waveform', 'controller'])
+def test_the_device_executables_load_no_bag_writer_scipy_or_matplotlib(module):
+    """What each start of a node imports is start-up time: the stage loaded mcap's writer
+    (0.1 s) only for an exception class, through nodes/spin.py."""
+    code = (f'import sys, piezo_ros.nodes.{module}; print(sorted(m for m in ("mcap", "scipy", '
+            '"matplotlib", "piezo_ros.core.bag.writer") if m in sys.modules))')
+    out = subprocess.run([sys.executable, '-c', code], cwd=REPO, capture_output=True,
+                         text=True, timeout=60, check=True).stdout
+    assert out.strip() == '[]'

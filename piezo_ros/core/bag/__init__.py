@@ -1,14 +1,22 @@
-"""rosbag2-compatible MCAP bags: writing, reading numbers back, recovering killed bags."""
+"""rosbag2-compatible MCAP bags: writing, reading numbers back, recovering killed bags.
+
+The names below are imported on first use (PEP 562): a node that only needs BagError (every
+executable, through nodes/spin.py) does not load the mcap writer, 0.1 s of its start-up.
+"""
 from __future__ import annotations
 
-from piezo_ros.core.bag.background import BackgroundWriter
-from piezo_ros.core.bag.errors import BagError
-from piezo_ros.core.bag.msgdefs import message_definition
-from piezo_ros.core.bag.reader import (JointStates, TopicData, bag_files, read_joint_states,
-                                       read_metadata, read_topic)
-from piezo_ros.core.bag.recover import recover_bag
-from piezo_ros.core.bag.writer import BagWriter
+from importlib import import_module
 
-__all__ = ['BackgroundWriter', 'BagError', 'BagWriter', 'JointStates', 'TopicData', 'bag_files',
-           'message_definition', 'read_joint_states', 'read_metadata', 'read_topic',
-           'recover_bag']
+_MODULE_OF = {'BackgroundWriter': 'background', 'BagError': 'errors', 'BagWriter': 'writer',
+              'JointStates': 'reader', 'TopicData': 'reader', 'bag_files': 'reader',
+              'message_definition': 'msgdefs', 'read_joint_states': 'reader',
+              'read_metadata': 'reader', 'read_topic': 'reader', 'recover_bag': 'recover'}
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name: str):
+    if name not in _MODULE_OF:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(import_module(f'{__name__}.{_MODULE_OF[name]}'), name)
+    globals()[name] = value  # found directly from now on
+    return value
