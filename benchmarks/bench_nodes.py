@@ -74,12 +74,13 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
         # opening on, the floor's start-up left out as from the rest
         first = len(diag)
         # the window on the rmw's clock (source timestamps): what was published in it,
-        # however late the probe takes it
+        # however late the probe takes it. WINDOW_S exactly: the probe's spin overran it
+        # by up to 40 ms, which counted as more than one message per period (1.004)
         t_start = time.time_ns()
-        cpu0 = cpu_seconds(proc.pid)
+        t_end = t_start + round(WINDOW_S * 1e9)
+        cpu0, spun_from = cpu_seconds(proc.pid), time.monotonic()
         probe.spin_for(WINDOW_S)
-        t_end = time.time_ns()
-        cpu = (cpu_seconds(proc.pid) - cpu0) / WINDOW_S
+        cpu = (cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - spun_from)
         probe.spin_until(lambda: len(diag) > first + WINDOW_S, 5.0, 'diagnostics')
         window = diag[first:]
     finally:
