@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import select
 import subprocess
 import sys
 import tempfile
@@ -23,19 +24,31 @@ from piezo_ros.nodes.spin import RCLError
 
 WINDOW_S = 2.0 if QUICK else 10.0
 PRIORITY = 50  # the stage's default realtime_priority
-# the floor process starts this long before its window and the stage's: within its
-# interpreter's start-up, a window opened at its exec held 14 of the stage's 20 late ticks
-FLOOR_LEAD_S = 0.5
+# the floor's window and the stage's open together this long after the floor says it is
+# ready: they opened at its exec, and within its interpreter's start-up (outside its own
+# loop) came 14 of a stage's 20 late ticks
+FLOOR_MARGIN_S = 0.1
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def start_floor(rate_hz: float, priority: int) -> tuple[subprocess.Popen, int]:
-    """The bare sleep loop at this rate and priority, as a process, and the instant
-    [monotonic ns] its window of WINDOW_S opens: FLOOR_LEAD_S from now, after its start-up."""
-    start_ns = time.monotonic_ns() + round(FLOOR_LEAD_S * 1e9)
+def start_floor(rate_hz: float, priority: int) -> subprocess.Popen:
+    """The bare sleep loop at this rate and priority, as a process (see open_floor)."""
     return subprocess.Popen([sys.executable, '-m', 'benchmarks.sleep_loop', str(rate_hz),
-                             str(priority), str(WINDOW_S), str(start_ns)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), start_ns
+                             str(priority), str(WINDOW_S)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def open_floor(proc: subprocess.Popen, probe: Probe) -> int:
+    """Spin the probe until the floor is ready, then open its window FLOOR_MARGIN_S from
+    now; returns that instant [monotonic ns]."""
+    probe.spin_until(lambda: bool(select.select([proc.stdout], [], [], 0)[0]), 30.0,
+                     'the floor process')
+    if proc.stdout.readline().strip() != 'ready':
+        raise RuntimeError(f'sleep_loop did not start: {proc.stderr.read().strip()}')
+    open_ns = time.monotonic_ns() + round(FLOOR_MARGIN_S * 1e9)
+    proc.stdin.write(f'{open_ns}\n')
+    proc.stdin.flush()
+    return open_ns
 
 
 def floor_result(proc: subprocess.Popen) -> dict:
@@ -67,8 +80,8 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
         probe.count_arrivals(msg_type, topic, qos, received)
         diag = _diagnostics(probe)
         probe.spin_until(lambda: len(received) > 10 and len(diag) > 0, 30.0, 'the stage')
-        floor, open_ns = start_floor(rate_hz, priority)  # the same window, the same stalls
-        probe.spin_for(FLOOR_LEAD_S - 0.02)
+        floor = start_floor(rate_hz, priority)  # the same window, the same stalls
+        open_ns = open_floor(floor, probe)
         time.sleep(max(0.0, (open_ns - time.monotonic_ns()) * 1e-9))
         # the stage's own counts: over the diagnostics messages (1 Hz) from the window's
         # opening on, the floor's start-up left out as from the rest

@@ -1,10 +1,10 @@
 """The machine's floor for a periodic task: a bare Python loop sleeping to each deadline.
 
-Run as a process (`python -m benchmarks.sleep_loop RATE_HZ PRIORITY SECONDS START_NS`), it
+Run as a process (`python -m benchmarks.sleep_loop RATE_HZ PRIORITY SECONDS`), it prints
+`ready` once started, reads the instant its window opens [monotonic ns] from stdin, then
 prints the fraction of deadlines it woke up for (missed ones are skipped, as an rcl timer
-does) and its period p50, p99 and max in ms, like the stage rows of bench_nodes. Its window
-opens at START_NS on the monotonic clock, which the caller's window shares: the
-interpreter's start-up comes before it.
+does) and its period p50, p99 and max in ms, like the stage rows of bench_nodes. The caller's
+window opens at the same instant: the interpreter's start-up comes before both.
 """
 from __future__ import annotations
 
@@ -16,13 +16,14 @@ import time
 
 def main() -> None:
     rate_hz, priority, seconds = float(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
-    start = int(sys.argv[4])
     if priority:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     period = round(1e9 / rate_hz)
+    print('ready', flush=True)
+    start = int(sys.stdin.readline())
     if time.monotonic_ns() > start:
-        sys.exit(f'sleep_loop: started {(time.monotonic_ns() - start) * 1e-9:.3f} s after its '
-                 'window opened')
+        sys.exit(f'sleep_loop: told of its window {(time.monotonic_ns() - start) * 1e-9:.3f} s '
+                 'after it opened')
     k, wakes = 1, []
     while k * period <= seconds * 1e9:
         delay = start + k * period - time.monotonic_ns()
