@@ -1,5 +1,5 @@
 """The one status a node publishes on `diagnostics` each second, sent as serialized bytes
-(see piezo_ros.core.cdr.diagnostic_array: a tenth of the cost of the message)."""
+(see piezo_ros.core.cdr.diagnostic_array: 0.6 of the cost of the message)."""
 from __future__ import annotations
 
 from collections.abc import Mapping
