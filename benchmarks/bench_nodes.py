@@ -187,7 +187,11 @@ def latency(n: int = 200) -> list:
 
 def flood(priority: int, rate_hz: float = 10_000.0) -> list:
     """10 kHz voltage commands into the 1 kHz stage for WINDOW_S while everything is recorded."""
-    bag = Path(tempfile.mkdtemp(prefix='piezo_bench_')) / 'flood'
+    with tempfile.TemporaryDirectory(prefix='piezo_bench_') as tmp:
+        return _flood(priority, rate_hz, Path(tmp) / 'flood')
+
+
+def _flood(priority: int, rate_hz: float, bag: Path) -> list:
     stage = start('piezo_ros.nodes.stage', '-p', f'realtime_priority:={priority}')
     recorder = start('piezo_ros.nodes.recorder', '-p', f'output:={bag}', '-p', 'all_topics:=true')
     probe = Probe('flooder')

@@ -22,8 +22,12 @@ SECONDS = 3.0
 
 
 def run(rate_hz: float, n_topics: int) -> dict:
+    with tempfile.TemporaryDirectory(prefix='piezo_bench_') as tmp:
+        return _run(rate_hz, n_topics, Path(tmp) / 'bag')
+
+
+def _run(rate_hz: float, n_topics: int, bag: Path) -> dict:
     topics = [f'bench_{i}' for i in range(n_topics)]
-    bag = Path(tempfile.mkdtemp(prefix='piezo_bench_')) / 'bag'
     proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
                              '-p', f'output:={bag}', '-p', f'topics:=[{",".join(topics)}]'],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -62,8 +66,12 @@ def run(rate_hz: float, n_topics: int) -> dict:
 def crash_window(rate_hz: float, flush_interval_s: float = 0.5) -> list:
     """A SIGKILL while the publisher asks more than the recorder writes: how much of the
     last data is lost, against flush_interval_s."""
+    with tempfile.TemporaryDirectory(prefix='piezo_crash_') as tmp:
+        return _crash_window(rate_hz, flush_interval_s, Path(tmp))
+
+
+def _crash_window(rate_hz: float, flush_interval_s: float, tmp: Path) -> list:
     from piezo_ros.core.bag import recover_bag
-    tmp = Path(tempfile.mkdtemp(prefix='piezo_crash_'))
     proc = subprocess.Popen([sys.executable, '-m', 'piezo_ros.nodes.recorder', '--ros-args',
                              '-p', f'output:={tmp / "bag"}', '-p', 'topics:=[crash]',
                              '-p', f'flush_interval_s:={flush_interval_s}'],
