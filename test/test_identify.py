@@ -206,10 +206,13 @@ def test_csv_command_with_other_columns_and_units(tmp_path, recorded_10khz):
 
 
 @pytest.mark.parametrize('case, reason', [
-    ('nan', 'holds NaN or Inf'), ('backwards', 'time does not increase'),
+    ('nan', 'holds NaN or Inf'),
+    ('backwards', 'time does not increase at sample 300 (0.299 then 0.299)'),
     ('short', 'too few to fit'), ('constant', 'the voltage is constant'),
     ('text', 'is not three numbers'), ('columns', 'no column'),
-    ('missing', 'no such file'), ('uneven', 'not on a uniform grid')])
+    ('missing', 'no such file'), ('uneven', 'not on a uniform grid'),
+    ('huge_voltage', 'a voltage of 1e+308 V at sample 250, beyond 1e+06 V'),
+    ('huge_displacement', 'a displacement of -2 m at sample 250, beyond 1 m')])
 def test_bad_csv_is_refused_in_one_line_with_exit_2(tmp_path, case, reason):
     t = np.arange(500) * 1e-3
     u = 80.0 * np.abs(np.sin(t * 3))
@@ -225,6 +228,10 @@ def test_bad_csv_is_refused_in_one_line_with_exit_2(tmp_path, case, reason):
         u[:] = 80.0
     elif case == 'uneven':
         t[100:] += 4e-4
+    elif case == 'huge_voltage':  # finite: it overflowed the fit into a traceback
+        u[250] = 1e308
+    elif case == 'huge_displacement':
+        x[250:260] = -2.0
     if case != 'missing':
         write_csv(path, t, u, x, header=('time_s', 'voltage_v',
                                          'x_m' if case == 'columns' else 'displacement_m'))

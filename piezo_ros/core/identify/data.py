@@ -21,6 +21,10 @@ UNITS = {'time': {'s': 1.0, 'ms': 1e-3, 'us': 1e-6},
          'voltage': {'V': 1.0, 'mV': 1e-3, 'kV': 1e3},
          'displacement': {'m': 1.0, 'mm': 1e-3, 'um': 1e-6, 'nm': 1e-9}}
 MIN_SAMPLES = 100
+# finite but absurd samples (1e308 V) overflow the fit's sums: a piezo drive and its stroke
+# live far inside these (the stage refuses position targets beyond 1 m too)
+VOLTS_MAX = 1e6
+METRES_MAX = 1.0
 GRID_TOLERANCE = 1e-3  # of a sample period: how far a sample time may sit off its grid
 
 
@@ -34,7 +38,7 @@ def _check_grid(where: str, t: np.ndarray) -> tuple[float, np.ndarray]:
     if np.any(steps <= 0.0):
         i = int(np.flatnonzero(steps <= 0.0)[0])
         raise InputError(f'{where}: time does not increase at sample {i + 1} '
-                         f'({t[i]!r} then {t[i + 1]!r})')
+                         f'({t[i]:.9g} then {t[i + 1]:.9g})')
     dt = float(np.min(steps))
     index = np.round((t - t[0]) / dt)
     off = np.abs((t - t[0]) / dt - index)
@@ -48,6 +52,14 @@ def _check_grid(where: str, t: np.ndarray) -> tuple[float, np.ndarray]:
 def _check_signal(where: str, u: np.ndarray, x: np.ndarray) -> None:
     if u.size < MIN_SAMPLES:
         raise InputError(f'{where}: {u.size} samples, too few to fit (at least {MIN_SAMPLES})')
+    for values, limit, what, unit in ((u, VOLTS_MAX, 'voltage', 'V'),
+                                      (x, METRES_MAX, 'displacement', 'm')):
+        beyond = np.flatnonzero(np.abs(values) > limit)
+        if beyond.size:
+            i = int(beyond[0])
+            raise InputError(f'{where}: a {what} of {values[i]:g} {unit} at sample {i}, '
+                             f'beyond {limit:g} {unit} ({beyond.size} such samples); '
+                             'is its unit right?')
     if np.ptp(u) == 0.0:
         raise InputError(f'{where}: the voltage is constant ({u[0]:g} V): no excitation')
     if np.ptp(x) == 0.0:
