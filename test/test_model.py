@@ -133,6 +133,30 @@ def test_simulate_rejects_bad_input():
         simulate([0.0], 0.0)
 
 
+@pytest.mark.parametrize('joints', [1, 3])
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf, 'one'])
+@pytest.mark.filterwarnings('error')
+def test_a_non_finite_voltage_is_refused_and_the_state_kept(joints, bad):
+    """One NaN applied would make x NaN for good; finite but absurd voltages stay the
+    model's (linear in u), without an overflow on the way."""
+    stage = PiezoStage([StageParams(alpha=0.3 + 0.05 * j) for j in range(joints)], 1e-3)
+    for u in (40.0, 80.0, 60.0):
+        stage.step(u)
+    kept = stage.state
+    u = np.linspace(50.0, 70.0, joints)
+    if bad == 'one':  # a single bad joint among finite ones
+        u[-1] = math.nan
+    else:
+        u[:] = bad
+    for call in (stage.apply, stage.step):
+        for value in ([u[0]] if joints == 1 else []) + [u, u.tolist()]:
+            with pytest.raises(ParameterError, match='voltages must be finite'):
+                call(value)
+            assert stage.state == kept
+    stage.apply(np.full(joints, 1.7e308))  # several at once: no overflow in the check
+    assert np.all(np.isfinite(stage.z))
+
+
 @pytest.mark.parametrize('b', [4378.67, 2 * (3e5 * 2.17) ** 0.5, 300.0, 0.0])  # over .. undamped
 @pytest.mark.parametrize('dt', [5e-5, 1e-3, 1e-2, 3.0])
 def test_closed_form_discretisation_equals_matrix_exponential(b, dt):

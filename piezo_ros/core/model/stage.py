@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -131,21 +132,32 @@ class PiezoStage:
             self._zohs = JointZoh(m, b, k)
             self._hysteresis = BoucWen(alpha * d, beta, gamma)
             self._update_one = self._hysteresis.update_one
+            # a sum of voltages that cannot overflow, nor leave the normal range above 2e-37 V
+            self._scaled = np.full(len(joints), 2.0 ** -900)
         self._dt = self._dt if dt is None else _check_dt(dt)
         self._zoh = self._zohs.at(self._dt)
         self._step_matrix = _step_matrix(self._zoh)
 
     def apply(self, u: ArrayLike) -> None:
-        """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly."""
+        """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly.
+
+        Raises:
+            ParameterError: If a voltage is NaN or infinite (the state stays as it was: one
+                NaN would make x NaN for good).
+        """
         if self._one:
             value = _one_value(u)
             if value is not None:  # one joint: the closed form on floats, in place, 3x faster
-                self._apply_one(value)
+                self._apply_one(_finite(value))
                 return
         u = np.array(u, float, ndmin=1)  # a copy: the caller's array stays the caller's
         if u.shape != self.u.shape:  # one for all (np.full: broadcast_to costs 3 us here)
             u = np.full(self.u.shape, u[0]) if u.shape == (1,) else \
                 np.broadcast_to(u, self.u.shape).copy()
+        if not math.isfinite(np.dot(u, self._scaled)):  # 2x faster than isfinite().all()
+            bad = np.flatnonzero(~np.isfinite(u))
+            raise ParameterError(f'voltages must be finite: {u[bad[0]]} at index {bad[0]} '
+                                 f'({bad.size} such)')
         self.z = self._hysteresis.update(self.z, u - self.u)
         self.u = u
 
@@ -227,11 +239,12 @@ class PiezoStage:
         return x.T, v.T, z
 
     def step(self, u: ArrayLike) -> np.ndarray:
-        """Apply u, advance one step, and return the new displacements [m]."""
+        """Apply u, advance one step, and return the new displacements [m] (raises as
+        `apply`)."""
         if self._one:
             value = _one_value(u)
             if value is not None:  # one joint: both on floats, u and z not read back
-                z = self._update_one(self.z.item(), value - self.u.item())
+                z = self._update_one(self.z.item(), _finite(value) - self.u.item())
                 self.z[0], self.u[0] = z, value
                 self._advance_one(self._zoh, value, z)
                 return self.x
@@ -310,6 +323,12 @@ def _one_value(u: ArrayLike) -> float | None:
     if isinstance(u, (np.ndarray, np.floating)) and u.size == 1:
         return float(u.item())
     return None
+
+
+def _finite(u: float) -> float:
+    if not math.isfinite(u):
+        raise ParameterError(f'voltages must be finite, got {u}')
+    return u
 
 
 def _check_dt(dt: float) -> float:
