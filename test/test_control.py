@@ -232,6 +232,28 @@ def test_a_servo_of_one_joint_steps_as_that_joint_among_two(with_feedforward):
     assert one.inverse.iterations == two.inverse.iterations or not with_feedforward
 
 
+@pytest.mark.parametrize('joints', [1, 2])
+def test_a_non_finite_position_is_refused_and_the_servo_kept(joints):
+    """A NaN reading would stay in the sensor's lag and the integrator for good: refused,
+    the next voltages are those of a twin that never saw it."""
+    def servo():
+        s = Servo([MISMATCHED] * joints, PidGains(kp=2e6, ki=1e8, kd=20.0),
+                  np.full(joints, -15.0), np.full(joints, 95.0), 1e-3, True,
+                  SensorModel(bandwidth_hz=300.0))
+        s.target[:] = 20e-6
+        return s
+    hit, twin = servo(), servo()
+    x = np.full(joints, 3e-6)
+    for s in (hit, twin):
+        s.step(x)
+    for bad in (math.nan, math.inf):
+        y = x.copy()
+        y[-1] = bad
+        with pytest.raises(ParameterError, match='positions must be finite'):
+            hit.step(y)
+    assert np.array_equal(hit.step(x + 1e-7), twin.step(x + 1e-7))
+
+
 def test_switching_to_the_pid_is_bumpless():
     pid = Pid(PidGains(), [-30.0], [150.0])
     pid.track(np.array([42.0]), feedforward=10.0, error=1e-6)

@@ -113,7 +113,15 @@ class Servo:
 
     def step(self, x: np.ndarray, dt_s: float | None = None) -> np.ndarray:
         """The voltages for the next step, from the true positions x now (dt_s: the time
-        since the last step, when it is not the servo's period)."""
+        since the last step, when it is not the servo's period).
+
+        Raises:
+            ParameterError: If a position is NaN or infinite (nothing changes: it would stay
+                in the sensor's lag and the integrator for good).
+        """
+        x = np.asarray(x, float)
+        if not (math.isfinite(x.item()) if x.size == 1 else np.isfinite(x).all()):
+            raise ParameterError(f'positions must be finite, got {np.asarray(x).tolist()}')
         self.reading = self.sensor.read(x)
         if self._one is not None:
             return np.array([self._step_one(self.dt_s if dt_s is None else dt_s)])
