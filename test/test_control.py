@@ -254,6 +254,43 @@ def test_a_non_finite_position_is_refused_and_the_servo_kept(joints):
     assert np.array_equal(hit.step(x + 1e-7), twin.step(x + 1e-7))
 
 
+@pytest.mark.parametrize('joints', [1, 3])
+def test_the_pid_refuses_non_finite_input_and_changes_nothing(joints):
+    gains = PidGains(kp=2e6, ki=1e8, kd=20.0)
+    hit, twin = (Pid(gains, np.full(joints, -15.0), np.full(joints, 95.0)) for _ in range(2))
+    target, x = np.full(joints, 20e-6), np.full(joints, 3e-6)
+    for pid in (hit, twin):
+        pid.update(target, x, 1e-3, 1.5)
+    nan = np.full(joints, 1.0)
+    nan[-1] = math.nan
+    for bad in ({'target': target * nan}, {'measurement': x * nan}, {'feedforward': nan},
+                {'measurement': x + math.inf}, {'dt_s': 0.0}, {'dt_s': math.nan},
+                {'dt_s': -1e-3}):
+        args = {'target': target, 'measurement': x, 'dt_s': 1e-3, 'feedforward': 1.5, **bad}
+        with pytest.raises(ParameterError, match='finite'):
+            hit.update(**args)
+    assert np.array_equal(hit.update(target, x + 1e-7, 1e-3, 1.5),
+                          twin.update(target, x + 1e-7, 1e-3, 1.5))
+
+
+@pytest.mark.parametrize('joints', [1, 2])
+def test_the_inverse_refuses_non_finite_values_and_changes_nothing(joints):
+    hit, twin = (InverseHysteresis([MISMATCHED] * joints) for _ in range(2))
+    for inverse in (hit, twin):
+        inverse.step(np.full(joints, 30e-6))
+    for bad in (math.nan, math.inf):
+        values = np.full(joints, 40.0)
+        values[-1] = bad
+        for call in (hit.solve, hit.apply, hit.step):
+            with pytest.raises(ParameterError, match='finite'):
+                call(values)
+    if joints == 1:
+        for call in (hit.solve_one, hit.apply_one):
+            with pytest.raises(ParameterError, match='finite'):
+                call(math.nan)
+    assert np.array_equal(hit.step(np.full(joints, 35e-6)), twin.step(np.full(joints, 35e-6)))
+
+
 def test_switching_to_the_pid_is_bumpless():
     pid = Pid(PidGains(), [-30.0], [150.0])
     pid.track(np.array([42.0]), feedforward=10.0, error=1e-6)

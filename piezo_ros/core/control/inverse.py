@@ -83,6 +83,7 @@ class InverseHysteresis:
         """The voltages that would bring d u - z(u) to y [m] from the current state.
 
         Raises:
+            ParameterError: If a target is NaN or infinite.
             ArithmeticError: If a root was not found to tolerance (never for valid input:
                 the bracket is guaranteed and bisection converges).
         """
@@ -120,6 +121,7 @@ class InverseHysteresis:
         """`solve` for a one-joint inverse, step for step on floats (with the arrays' closed
         form, as the stage's one-joint update)."""
         d, ad, beta, gamma, slope_min = self._one
+        _finite(y)
         u_prev, z_prev = self.u.item(), self.z.item()
         gap = y - (d * u_prev - z_prev)
         near, far = u_prev + gap / d, u_prev + gap / slope_min
@@ -157,13 +159,15 @@ class InverseHysteresis:
 
     def apply_one(self, u: float) -> None:
         """`apply` for a one-joint inverse, on floats (its arrays written in place)."""
-        self.z[0] = self._model.update_one(self.z.item(), u - self.u.item())
+        self.z[0] = self._model.update_one(self.z.item(), _finite(u) - self.u.item())
         self.u[0] = u
 
     def _per_joint(self, values) -> np.ndarray:
         """values as one per joint (one for all is spread; broadcast_to costs 3 us, so only
         then)."""
         values = np.asarray(values, float)
+        if not (math.isfinite(values.item()) if values.size == 1 else np.isfinite(values).all()):
+            raise ParameterError(f'the inverse needs finite values, got {values.tolist()}')
         return values if values.shape == self.u.shape else np.broadcast_to(values, self.u.shape)
 
     def step(self, y: np.ndarray) -> np.ndarray:
@@ -180,3 +184,9 @@ class InverseHysteresis:
         for k, row in enumerate(y.reshape(y.shape[0], -1)):
             out[k] = self.step(row)
         return out if y.ndim == 2 else out[:, 0] if self.u.size == 1 else out
+
+
+def _finite(value: float) -> float:
+    if not math.isfinite(value):
+        raise ParameterError(f'the inverse needs finite values, got {value}')
+    return value

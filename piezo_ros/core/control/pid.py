@@ -75,23 +75,34 @@ class Pid:
     def update(self, target: np.ndarray, measurement: np.ndarray, dt_s: float,
                feedforward: np.ndarray | float = 0.0) -> np.ndarray:
         """The voltages for the next period (few numpy calls: on one joint, each costs more
-        than its arithmetic)."""
+        than its arithmetic).
+
+        Raises:
+            ParameterError: If dt_s is not a positive finite period, or a target, measurement
+                or feedforward is NaN or infinite; nothing changes (it would stay in the
+                integrator for good).
+        """
         if self._one:
             return np.array([self.update_one(_as_float(target), _as_float(measurement), dt_s,
                                              _as_float(feedforward))])
         g = self.gains
+        _check_period(dt_s)
         error = np.asarray(target, float) - measurement
+        derivative = self._derivative
         if self._last_measurement is not None and g.kd:
             rate = -(measurement - self._last_measurement) / dt_s
             alpha = dt_s / (g.derivative_filter_s + dt_s)
-            self._derivative += alpha * (g.kd * rate - self._derivative)
-        self._last_measurement = np.array(measurement, float)
+            derivative = derivative + alpha * (g.kd * rate - derivative)
         candidate = self.integral + g.ki * error * dt_s
         raw = g.kp * error
         raw += feedforward
         raw += candidate
         if g.kd:
-            raw += self._derivative
+            raw += derivative
+        if not np.isfinite(raw).all():  # every input is in it (0 * NaN is NaN)
+            raise ParameterError(_NOT_FINITE)
+        self._derivative = derivative
+        self._last_measurement = np.array(measurement, float)
         # np.clip costs 3x np.minimum of np.maximum
         u = np.minimum(np.maximum(raw, self.voltage_min), self.voltage_max)
         if math.isfinite(g.slew_v_per_s):
@@ -110,25 +121,29 @@ class Pid:
                    feedforward: float = 0.0) -> float:
         """`update` of a one-joint PID on floats: the same arithmetic in the same order, so
         the same voltage to the bit, at a fraction of the cost (the state stays in its
-        arrays, written in place)."""
+        arrays, written in place). Raises as `update`."""
         g = self.gains
+        _check_period(dt_s)
         error = target - measurement
         last = self._last_measurement
+        derivative = self._derivative.item()
         if last is not None and g.kd:
             rate = -(measurement - last.item()) / dt_s
             alpha = dt_s / (g.derivative_filter_s + dt_s)
-            derivative = self._derivative.item()
-            self._derivative[0] = derivative + alpha * (g.kd * rate - derivative)
-        if last is None:
-            self._last_measurement = np.array([measurement])
-        else:
-            last[0] = measurement
+            derivative = derivative + alpha * (g.kd * rate - derivative)
         candidate = self.integral.item() + g.ki * error * dt_s
         raw = g.kp * error
         raw += feedforward
         raw += candidate
         if g.kd:
-            raw += self._derivative.item()
+            raw += derivative
+        if not math.isfinite(raw):
+            raise ParameterError(_NOT_FINITE)
+        self._derivative[0] = derivative
+        if last is None:
+            self._last_measurement = np.array([measurement])
+        else:
+            last[0] = measurement
         u = min(max(raw, self.voltage_min.item()), self.voltage_max.item())
         if math.isfinite(g.slew_v_per_s):
             step = g.slew_v_per_s * dt_s
@@ -139,6 +154,14 @@ class Pid:
         self.saturated[0] = u != raw
         self.u[0] = u
         return u
+
+
+_NOT_FINITE = 'the PID needs a finite target, measurement and feedforward'
+
+
+def _check_period(dt_s: float) -> None:
+    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        raise ParameterError(f'dt_s must be a positive finite period, got {dt_s}')
 
 
 def _as_float(value: np.ndarray | float) -> float:
