@@ -245,6 +245,29 @@ def test_invalid_startup_parameters_exit_with_a_clear_message():
     assert 'Traceback' not in proc.stderr
 
 
+def test_a_node_refused_at_construction_leaves_nothing_in_the_graph():
+    """In a test's process: a node left half made keeps its /clock subscription (and its
+    name on /rosout) until the garbage collector finds it, for each of the four nodes."""
+    from rclpy.node import Node
+
+    from piezo_ros.core import ParameterError
+    from piezo_ros.nodes.controller import ControllerNode
+    from piezo_ros.nodes.recorder import RecorderNode
+    from piezo_ros.nodes.waveform import WaveformNode
+
+    with graph() as g:
+        probe = g.add(Node('probe', context=g.context))
+        for cls, bad in ((PiezoStageNode, Parameter('alpha', value=[0.3, 0.4])),
+                         (ControllerNode, Parameter('stale_periods', value=0)),
+                         (WaveformNode, Parameter('amplitude', value=math.nan)),
+                         (RecorderNode, Parameter('topics', value=['a b']))):
+            with pytest.raises(ParameterError):
+                cls(context=g.context,
+                    parameter_overrides=[Parameter('use_sim_time', value=True), bad])
+            left = [i.node_name for i in probe.get_subscriptions_info_by_topic('/clock')]
+            assert left == [], cls.__name__
+
+
 def test_paused_clock_freezes_the_stage():
     with started() as (g, stage, probe):
         probe.command(stage, 70.0)

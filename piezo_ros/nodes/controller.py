@@ -17,7 +17,8 @@ from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_setting
 from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
                                          StageParams, joint_limits)
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
-from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
+from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
+                                    destroyed_if_refused, guard)
 from piezo_ros.nodes.spin import run
 
 _D, _G = StageParams(), PidGains()
@@ -55,6 +56,7 @@ class ControllerNode(Node):
     periods is reported (log, diagnostics); the stage then holds the last voltages.
     """
 
+    @destroyed_if_refused
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.CONTROLLER_NODE, start_parameter_services=False, **kwargs)
         AtomicParameterService(self)

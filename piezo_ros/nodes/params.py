@@ -1,6 +1,7 @@
 """Helpers shared by the nodes for declaring and validating parameters."""
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -11,6 +12,21 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
 
 from piezo_ros.core.model.params import ParameterError
+
+
+def destroyed_if_refused(init: Callable[..., None]) -> Callable[..., None]:
+    """Wrap a node's __init__ so that a node whose parameters (or anything else) are refused
+    destroys itself before the error goes on: left alone, its services stay in the graph and
+    its name taken on /rosout until the garbage collector finds it, in a test's process."""
+    @functools.wraps(init)
+    def wrapped(self: Node, *args: Any, **kwargs: Any) -> None:
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            if hasattr(self, 'handle'):  # Node.__init__ made its rcl node
+                Node.destroy_node(self)  # not the node's own: it may need what is not made
+            raise
+    return wrapped
 
 
 def describe(description: str, low: float | None = None,

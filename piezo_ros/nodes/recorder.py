@@ -29,7 +29,7 @@ from piezo_ros.core.bag.sequence import SequenceGaps
 from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes.diagnostics import ERROR, OK, diagnostics_publisher, publish_status
 from piezo_ros.nodes.intake import queued_with_info, wants_info, with_info
-from piezo_ros.nodes.params import declare
+from piezo_ros.nodes.params import declare, destroyed_if_refused
 from piezo_ros.nodes.spin import run
 
 DEFAULT_TOPICS = [names.VOLTAGE, names.VOLTAGE_COMMANDS, names.JOINT_COMMANDS, names.JOINT_STATES,
@@ -84,6 +84,7 @@ def _message_class(msgtype: str):
 class RecorderNode(Node):
     """Records topics as received serialized bytes, log time = receive time on the node clock."""
 
+    @destroyed_if_refused
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.RECORDER_NODE, **kwargs)
         self._p = declare(self, PARAMETERS)

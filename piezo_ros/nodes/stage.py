@@ -29,7 +29,8 @@ from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.core.model.stage import PiezoStage
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.intake import queued
-from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
+from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
+                                    destroyed_if_refused, guard)
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
 from piezo_ros.nodes.spin import EXECUTORS, run
 
@@ -138,6 +139,7 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
 class PiezoStageNode(Node):
     """The simulated stage: one stamped joint_states message per tick for all joints."""
 
+    @destroyed_if_refused
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.STAGE_NODE, start_parameter_services=False, **kwargs)
         AtomicParameterService(self)

@@ -15,7 +15,8 @@ from std_srvs.srv import Trigger
 from piezo_ros.core import names
 from piezo_ros.core.model.params import RATE_HZ_MAX, RATE_HZ_MIN, validate_rate
 from piezo_ros.core.signals.waveforms import SHAPES, Waveform
-from piezo_ros.nodes.params import AtomicParameterService, declare, describe, guard
+from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
+                                    destroyed_if_refused, guard)
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME
 from piezo_ros.nodes.spin import run
 
@@ -50,6 +51,7 @@ def _check(values: dict[str, Any]) -> tuple[Waveform, float]:
 class WaveformNode(Node):
     """Plays a Waveform on `voltage`; signals `waveform_done` (latched) after the last cycle."""
 
+    @destroyed_if_refused
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.WAVEFORM_NODE, start_parameter_services=False, **kwargs)
         AtomicParameterService(self)
