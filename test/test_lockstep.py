@@ -23,6 +23,18 @@ def test_the_lockstep_holds_whatever_the_wall_clock(sim):
     assert max(abs(t[1:] - t[:-1] - 0.0005)) < 1e-12
 
 
+@pytest.mark.parametrize('seconds', [1e308, 1e-12, float('nan'), -0.001, True, '0.001'])
+def test_a_duration_that_is_no_time_is_refused_and_time_stays(sim, seconds):
+    """1e308 s overflowed into a bare OverflowError, 1e-12 s advanced nothing without a
+    word, and True passed as 1 s."""
+    sim.stage(rate_hz=1000.0)
+    sim.advance(0.002)
+    for call in (sim.advance, lambda s: sim.run_until(lambda: False, s)):
+        with pytest.raises(ValueError, match='must be a number of seconds from 1e-09 to'):
+            call(seconds)
+    assert sim.time_s == 0.002
+
+
 def test_a_chain_of_hops_completes_within_each_step(sim):
     """The stage's sample, a controller's command and the stage applying it: all within the
     step that sample belongs to, so the command's applied instant is the sample's."""

@@ -44,6 +44,7 @@ WATCH_PERIOD_S = 0.5  # wall time between the checks of that, also while the que
 TIMER_SLACK_NS = 1  # of the thread that steps, while the sim runs (see _timer_slack)
 PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30  # linux/prctl.h
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+MAX_SECONDS = 9.2e9  # of simulated time: ROS time is int64 nanoseconds
 
 
 class LockstepError(AssertionError):
@@ -363,8 +364,11 @@ def _timer_slack(ns: int) -> int:
 
 
 def _to_ns(seconds: float, what: str) -> int:
-    if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
-        raise ValueError(f'{what} must be a positive finite number of seconds, got {seconds!r}')
+    """Whole nanoseconds, 1 ns to the 292 years of ROS time's int64."""
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not (
+            0.5e-9 <= seconds <= MAX_SECONDS):
+        raise ValueError(f'{what} must be a number of seconds from 1e-09 to {MAX_SECONDS:g}, '
+                         f'got {seconds!r}')
     return int(round(seconds * 1e9))
 
 
