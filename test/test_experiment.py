@@ -107,6 +107,18 @@ def test_existing_output_is_refused(one_cycle_bag):
     assert proc.returncode == 1 and 'exists already, not overwriting' in proc.stderr
 
 
+def test_a_node_that_refuses_to_start_is_named_with_its_reason(tmp_path):
+    """The stage's own one-line reason, not only 'see logs'."""
+    out = tmp_path / 'refused'
+    proc = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.experiment', '--joint-names',
+                           'x', 'x', '--out', str(out)], cwd=REPO, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('piezo_experiment: stage exited (2) while')
+    assert ": invalid parameters: joint_names must be distinct, got ['x', 'x']; see " in lines[0]
+
+
 def test_report_of_a_bag_without_provenance_says_so(tmp_path):
     from piezo_ros.core.bag import BagWriter
     with BagWriter(tmp_path / 'bare'):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import signal
 import subprocess
 import sys
@@ -169,8 +170,19 @@ class ExperimentRun:
         for name, proc in self.procs.items():
             if proc.poll() is not None and not (name in may_end and proc.returncode == 0):
                 raise ExperimentError(f'{name} exited ({proc.returncode}) while waiting '
-                                      f'for {what}; see {self.log_dir}')
+                                      f'for {what}{self._last_words(name)}; see '
+                                      f'{self.log_dir}')
         self._executor.spin_once(timeout_sec=0.01)
+
+    def _last_words(self, name: str) -> str:
+        """': ' and the last line a node process wrote to its log (its reason, when it
+        refused to start), without rclpy's level, stamp and name; '' if it wrote none."""
+        try:
+            lines = (self.log_dir / f'{self.out.name}_{name}.log').read_text().splitlines()
+        except OSError:
+            return ''
+        last = next((line for line in reversed(lines) if line.strip()), '')
+        return ': ' + re.sub(r'^\[\w+\] \[[\d.]+\] \[[^]]*\]: ', '', last) if last else ''
 
     def _call(self, client, what: str, took_effect: Callable[[], bool],
               may_end: tuple[str, ...] = ('waveform',)) -> None:
