@@ -233,18 +233,25 @@ def recover_cli(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=60)
 
 
-@pytest.mark.parametrize('source', ['missing', 'not_mcap', 'empty_dir', 'empty_file'])
-def test_recover_refuses_a_source_with_nothing_to_recover_and_creates_nothing(tmp_path, source):
+@pytest.mark.parametrize('source, reason', [
+    ('missing', 'does not exist'), ('not_mcap', 'is not an MCAP file'),
+    ('empty_dir', 'holds no MCAP file to recover'), ('empty_file', 'no MCAP file'),
+    ('dir_of_garbage', 'holds no MCAP file to recover (b_0.mcap: not MCAP, not even its '
+                       'first bytes)')])
+def test_recover_refuses_a_source_with_nothing_to_recover_and_creates_nothing(tmp_path, source,
+                                                                              reason):
     src = tmp_path / source
     if source == 'not_mcap':
         src.write_text('timestamp,voltage\n0,1\n')
-    elif source == 'empty_dir':
+    elif source in ('empty_dir', 'dir_of_garbage'):
         src.mkdir()
+        if source == 'dir_of_garbage':  # piezo_report sends its user here
+            (src / 'b_0.mcap').write_bytes(bytes(range(200)))
     elif source == 'empty_file':
         src.write_bytes(b'')
     proc = recover_cli(src, tmp_path / 'out')
     assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert proc.stderr.count('\n') == 1 and str(src) in proc.stderr
+    assert proc.stderr.count('\n') == 1 and str(src) in proc.stderr and reason in proc.stderr
     assert 'Traceback' not in proc.stderr
     assert not (tmp_path / 'out').exists()
 

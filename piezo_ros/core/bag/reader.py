@@ -103,7 +103,9 @@ def source_files(src: str | Path) -> list[Path]:
         raise BagError(f'{src} is not an MCAP file')
     files = [p for p in files if p not in bad]
     if not files:
-        raise BagError(f'{src} holds no MCAP file to recover')
+        raise BagError(f'{src} holds no MCAP file to recover' + (
+            f' ({", ".join(p.name for p in bad)}: not MCAP, not even its first bytes)'
+            if bad else ''))
     return files
 
 
