@@ -274,7 +274,7 @@ def test_a_flipped_byte_is_caught_by_crc_and_recovery_skips_only_that_chunk(tmp_
     data = bytearray(file.read_bytes())
     data[chunks[5] + 120] ^= 0x40  # inside the sixth chunk's records
     file.write_bytes(bytes(data))
-    with pytest.raises(BagError, match='run piezo_bag_recover'):
+    with pytest.raises(BagError, match=f'run piezo_bag_recover {bag} <new bag> to keep'):
         read_topic(bag, 'voltage')  # never a silently wrong value
     proc = recover_cli(bag, tmp_path / 'recovered')
     assert proc.returncode == 0, proc.stderr
@@ -283,6 +283,18 @@ def test_a_flipped_byte_is_caught_by_crc_and_recovery_skips_only_that_chunk(tmp_
     assert 300 < len(values) < 400
     assert set(values) <= {1234.0 + i for i in range(400)}  # only true values
     assert values == sorted(values)
+
+
+def test_a_file_that_is_no_mcap_is_not_sent_to_recovery(tmp_path):
+    """Recovery finds nothing in it (the test above), so the readers do not send the user
+    there."""
+    bag = tmp_path / 'odd'
+    chunked_bag(bag, 'none')
+    (bag / 'odd_0.mcap').write_bytes(b'timestamp,voltage\n0,1\n')
+    with pytest.raises(BagError, match=r'odd_0.mcap is not an MCAP file \(not even its first '
+                                       r'bytes\): nothing in it to read or recover') as caught:
+        read_topic(bag, 'voltage')
+    assert 'piezo_bag_recover' not in str(caught.value)
 
 
 @pytest.mark.parametrize('damage', ['garbage', 'scalar', 'missing', 'outside'])

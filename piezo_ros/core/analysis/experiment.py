@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 
 from piezo_ros.core import names
 from piezo_ros.core.analysis.metrics import Trace
-from piezo_ros.core.bag import BagError, JointStates, bag_files, read_joint_states
+from piezo_ros.core.bag import BagError, JointStates, bag_files, read_joint_states, unreadable
 from piezo_ros.core.model.params import ParameterError, StageParams, joint_params
 from piezo_ros.core.model.replay import replay
 from piezo_ros.core.model.runner import Applied
@@ -58,8 +58,7 @@ def provenance(bag: str | Path) -> dict[str, dict]:
                         out[record.name.split(':', 1)[1]] = {
                             k: json.loads(v) for k, v in record.metadata.items()}
         except Exception as exc:  # a killed recording's last file has no summary
-            raise BagError(f'{path} cannot be read ({type(exc).__name__}: {exc}); run '
-                           f'piezo_bag_recover {bag} <new bag> and use that') from exc
+            raise unreadable(path, exc) from exc
         if out:
             break
     return out

@@ -10,7 +10,8 @@ from importlib import import_module
 _MODULE_OF = {'BackgroundWriter': 'background', 'BagError': 'errors', 'BagWriter': 'writer',
               'JointStates': 'reader', 'TopicData': 'reader', 'bag_files': 'reader',
               'message_definition': 'msgdefs', 'read_joint_states': 'reader',
-              'read_metadata': 'reader', 'read_topic': 'reader', 'recover_bag': 'recover'}
+              'read_metadata': 'reader', 'read_topic': 'reader', 'recover_bag': 'recover',
+              'unreadable': 'reader'}
 __all__ = sorted(_MODULE_OF)
 
 

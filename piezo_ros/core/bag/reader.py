@@ -112,6 +112,20 @@ def source_files(src: str | Path) -> list[Path]:
 MAGIC = b'\x89MCAP0\r\n'
 
 
+def unreadable(path: Path, exc: Exception) -> BagError:
+    """The error for a bag file that cannot be read: where recovery can keep what is
+    intact, say how; a file that is not MCAP at all has nothing to recover."""
+    try:
+        mcap = _magic(path) == MAGIC
+    except OSError:
+        mcap = False
+    if not mcap:
+        return BagError(f'{path} is not an MCAP file (not even its first bytes): nothing in it '
+                        'to read or recover')
+    return BagError(f'{path} cannot be read ({type(exc).__name__}: {exc}); run '
+                    f'piezo_bag_recover {path.parent} <new bag> to keep what is intact')
+
+
 def _magic(path: Path) -> bytes:
     with open(path, 'rb') as f:
         return f.read(len(MAGIC))
@@ -155,8 +169,7 @@ def recorder_losses(bag: str | Path) -> dict[str, int]:
                     if record.name == 'piezo_recorder_losses':
                         losses.update(json.loads(record.metadata['sent_but_never_received']))
         except Exception as exc:  # McapError, a cut file, a damaged record ...
-            raise BagError(f'{path} cannot be read ({type(exc).__name__}: {exc}); run '
-                           'piezo_bag_recover on the bag to keep what is intact') from exc
+            raise unreadable(path, exc) from exc
     return losses
 
 
@@ -198,8 +211,7 @@ def _messages(bag: str | Path, topic: str):
                         stream, validate_crcs=True).iter_messages(topics=[topic]):
                     yield schema, message
         except Exception as exc:  # McapError, a CRC mismatch, ZstdError, a cut file ...
-            raise BagError(f'{path} cannot be read ({type(exc).__name__}: {exc}); run '
-                           'piezo_bag_recover on the bag to keep what is intact') from exc
+            raise unreadable(path, exc) from exc
 
 
 def read_topic(bag: str | Path, topic: str) -> TopicData:
