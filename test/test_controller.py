@@ -245,7 +245,8 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
 
 
 def test_targets_that_cannot_be_used_are_refused_and_counted():
-    """Bytes that are no message, a non-finite position, an unknown joint: each refused,
+    """Bytes that are no message, a non-finite position or one beyond a stage's stroke (as
+    the stage's own servo refuses it), an unknown joint: each refused,
     counted (`bad_targets` in diagnostics) and logged; the target stays."""
     from sensor_msgs.msg import JointState
     from test_stage_node import HEADER, JUNK
@@ -260,7 +261,8 @@ def test_targets_that_cannot_be_used_are_refused_and_counted():
         position.publish(Float64(data=12e-6))
         g.wait_for(lambda: ctl.servo.target[0] == 12e-6, what='a target')
         bad = [(position, HEADER), (position, HEADER + bytes(4)),
-               (position, Float64(data=float('nan'))),
+               (position, Float64(data=float('nan'))), (position, Float64(data=1e308)),
+               (probe.joint_commands, JointState(name=['piezo'], position=[-2.0])),
                (probe.joint_commands, JointState(name=['other'], position=[1e-6]))]
         bad += [(probe.joint_commands, junk) for junk in JUNK]
         for pub, msg in bad:

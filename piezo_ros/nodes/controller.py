@@ -14,8 +14,8 @@ from piezo_ros.core import names
 from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, decode_float64, float64_multi_array
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
-from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
-                                         StageParams, joint_limits)
+from piezo_ros.core.model.params import (PHYSICAL, STROKE_MAX_M, VOLTAGE_MAX_V, VOLTAGE_MIN_V,
+                                         ParameterError, StageParams, joint_limits)
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
                                     destroyed_if_refused, guard)
@@ -174,9 +174,9 @@ class ControllerNode(Node):
             return
         index = {n: i for i, n in enumerate(self._joints)}
         if len(joint_names) != position.size or any(n not in index for n in joint_names) or \
-                not np.isfinite(position).all():
-            self._refuse_target(f'targets {joint_names}: unknown joint, wrong length or not '
-                                'finite')
+                not (np.abs(position) <= STROKE_MAX_M).all():  # NaN too
+            self._refuse_target(f'targets {joint_names}: unknown joint, wrong length, or not '
+                                f'finite and within {STROKE_MAX_M:g} m')
             return
         self._servo.target[[index[n] for n in joint_names]] = position
 
@@ -187,10 +187,11 @@ class ControllerNode(Node):
             self._refuse_target('undecodable position bytes')
             return
         if self._servo is not None:
-            if math.isfinite(value):
+            if abs(value) <= STROKE_MAX_M:  # NaN too
                 self._servo.target[:] = value
             else:
-                self._refuse_target('a non-finite position target')
+                self._refuse_target(f'a position target not finite and within '
+                                    f'{STROKE_MAX_M:g} m: {value}')
 
     def _refuse_target(self, reason: str) -> None:
         self.bad_targets += 1

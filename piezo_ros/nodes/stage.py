@@ -21,8 +21,9 @@ from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import (SLEW_NONE_V_PER_S, SensorModel, Servo,
                                           servo_settings)
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
-from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, VOLTAGE_MAX_V,
-                                         VOLTAGE_MIN_V, ParameterError, StageParams,
+from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, STROKE_MAX_M,
+                                         VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
+                                         StageParams,
                                          check_finite_model, joint_limits, joint_params,
                                          validate_joint_names, validate_rate)
 from piezo_ros.core.model.runner import StageRunner
@@ -338,8 +339,8 @@ class PiezoStageNode(Node):
             reason = 'a non-finite position target'
         elif any(n not in self._index for n in joint_names):
             reason = f'unknown joint(s) in {list(joint_names)}'
-        elif np.any(np.abs(position) > 1.0):
-            reason = f'a position target beyond 1 m: {position.tolist()}'
+        elif np.any(np.abs(position) > STROKE_MAX_M):
+            reason = f'a position target beyond {STROKE_MAX_M:g} m: {position.tolist()}'
         if reason:
             self._filter.counts['bad_target'] += 1
             self.get_logger().warning(f'rejected target: {reason}', throttle_duration_sec=1.0)

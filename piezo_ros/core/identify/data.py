@@ -15,6 +15,7 @@ from piezo_ros.core import names
 from piezo_ros.core.bag import BagError, JointStates, read_joint_states
 from piezo_ros.core.identify.fit import Record
 from piezo_ros.core.identify.simulate import Events, Sampled
+from piezo_ros.core.model.params import STROKE_MAX_M
 
 COLUMNS = ('time_s', 'voltage_v', 'displacement_m')
 UNITS = {'time': {'s': 1.0, 'ms': 1e-3, 'us': 1e-6},
@@ -24,7 +25,6 @@ MIN_SAMPLES = 100
 # finite but absurd samples (1e308 V) overflow the fit's sums: a piezo drive and its stroke
 # live far inside these (the stage refuses position targets beyond 1 m too)
 VOLTS_MAX = 1e6
-METRES_MAX = 1.0
 GRID_TOLERANCE = 1e-3  # of a sample period: how far a sample time may sit off its grid
 
 
@@ -53,7 +53,7 @@ def _check_signal(where: str, u: np.ndarray, x: np.ndarray) -> None:
     if u.size < MIN_SAMPLES:
         raise InputError(f'{where}: {u.size} samples, too few to fit (at least {MIN_SAMPLES})')
     for values, limit, what, unit in ((u, VOLTS_MAX, 'voltage', 'V'),
-                                      (x, METRES_MAX, 'displacement', 'm')):
+                                      (x, STROKE_MAX_M, 'displacement', 'm')):
         beyond = np.flatnonzero(np.abs(values) > limit)
         if beyond.size:
             i = int(beyond[0])

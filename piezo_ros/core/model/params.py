@@ -8,6 +8,7 @@ from typing import Any
 RATE_HZ_MIN = 1.0
 RATE_HZ_MAX = 20000.0
 VOLTAGE_MIN_V, VOLTAGE_MAX_V = -30.0, 150.0  # the amplifier's range, unless set
+STROKE_MAX_M = 1.0  # no piezo stage moves further: a position beyond is refused, not clamped
 
 
 class ParameterError(ValueError):
