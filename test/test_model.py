@@ -157,6 +157,28 @@ def test_a_non_finite_voltage_is_refused_and_the_state_kept(joints, bad):
     assert np.all(np.isfinite(stage.z))
 
 
+def test_a_step_count_or_duration_that_is_no_time_is_refused_and_the_state_kept():
+    """NaN and negative durations, negative or fractional step counts did nothing without a
+    word; an infinite duration is no time to advance by either."""
+    stage = PiezoStage(StageParams(), 1e-3)
+    stage.step(80.0)
+    kept = stage.state
+    for bad in (math.nan, -1e-3, math.inf, -math.inf):
+        with pytest.raises(ParameterError, match='duration_s must be a finite number'):
+            stage.advance_by(bad)
+    for bad in (-1, 2.5, 2.0):
+        with pytest.raises(ParameterError, match='steps must be a whole number'):
+            stage.advance(bad)
+    stage.advance(0)
+    stage.advance_by(0.0)
+    assert stage.state == kept
+    stage.advance(np.int64(3))
+    twin = PiezoStage(StageParams(), 1e-3)
+    twin.step(80.0)
+    twin.advance_by(3e-3)
+    assert np.allclose(stage.x, twin.x, rtol=1e-12, atol=0.0)
+
+
 @pytest.mark.parametrize('b', [4378.67, 2 * (3e5 * 2.17) ** 0.5, 300.0, 0.0])  # over .. undamped
 @pytest.mark.parametrize('dt', [5e-5, 1e-3, 1e-2, 3.0])
 def test_closed_form_discretisation_equals_matrix_exponential(b, dt):

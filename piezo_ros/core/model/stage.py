@@ -162,16 +162,29 @@ class PiezoStage:
         self.u = u
 
     def advance(self, steps: int = 1) -> None:
-        """Advance by steps * dt with the voltages held (exact for any count)."""
+        """Advance by steps * dt with the voltages held (exact for any count).
+
+        Raises:
+            ParameterError: If steps is not a whole number >= 0 (the state stays).
+        """
         if steps == 1:
             self._advance(self._zoh)
-        elif steps > 1:
+        elif isinstance(steps, (int, np.integer)) and steps > 1:
             self.advance_by(self._dt * steps)
+        elif steps != 0:
+            raise ParameterError(f'steps must be a whole number >= 0, got {steps!r}')
 
     def advance_by(self, duration_s: float) -> None:
-        """Advance by any duration [s] with the voltages held."""
-        if duration_s > 0.0:
+        """Advance by any duration [s] with the voltages held.
+
+        Raises:
+            ParameterError: If duration_s is not a finite number >= 0 (the state stays).
+        """
+        if 0.0 < duration_s < math.inf:
             self._advance(self._zohs.at(duration_s))
+        elif duration_s != 0.0:
+            raise ParameterError(f'duration_s must be a finite number of seconds >= 0, got '
+                                 f'{duration_s!r}')
 
     def _apply_one(self, u: float) -> float:
         """`apply` of one joint on floats; returns the new z."""
