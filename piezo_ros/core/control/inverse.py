@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.model.params import ParameterError, StageParams, finite
 from piezo_ros.core.model.stage import bouc_wen
 
 MAX_ITERATIONS = 200  # bisection alone halves the bracket 200 times: far past round-off
@@ -121,7 +121,7 @@ class InverseHysteresis:
         """`solve` for a one-joint inverse, step for step on floats (with the arrays' closed
         form, as the stage's one-joint update)."""
         d, ad, beta, gamma, slope_min = self._one
-        _finite(y)
+        finite(y, "the inverse's targets")
         u_prev, z_prev = self.u.item(), self.z.item()
         gap = y - (d * u_prev - z_prev)
         near, far = u_prev + gap / d, u_prev + gap / slope_min
@@ -159,7 +159,8 @@ class InverseHysteresis:
 
     def apply_one(self, u: float) -> None:
         """`apply` for a one-joint inverse, on floats (its arrays written in place)."""
-        self.z[0] = self._model.update_one(self.z.item(), _finite(u) - self.u.item())
+        du = finite(u, "the inverse's voltages") - self.u.item()
+        self.z[0] = self._model.update_one(self.z.item(), du)
         self.u[0] = u
 
     def _per_joint(self, values) -> np.ndarray:
@@ -167,7 +168,7 @@ class InverseHysteresis:
         then)."""
         values = np.asarray(values, float)
         if not (math.isfinite(values.item()) if values.size == 1 else np.isfinite(values).all()):
-            raise ParameterError(f'the inverse needs finite values, got {values.tolist()}')
+            raise ParameterError(f"the inverse's values must be finite, got {values.tolist()}")
         return values if values.shape == self.u.shape else np.broadcast_to(values, self.u.shape)
 
     def step(self, y: np.ndarray) -> np.ndarray:
@@ -184,9 +185,3 @@ class InverseHysteresis:
         for k, row in enumerate(y.reshape(y.shape[0], -1)):
             out[k] = self.step(row)
         return out if y.ndim == 2 else out[:, 0] if self.u.size == 1 else out
-
-
-def _finite(value: float) -> float:
-    if not math.isfinite(value):
-        raise ParameterError(f'the inverse needs finite values, got {value}')
-    return value

@@ -121,7 +121,7 @@ class Servo:
         """
         x = np.asarray(x, float)
         if not (math.isfinite(x.item()) if x.size == 1 else np.isfinite(x).all()):
-            raise ParameterError(f'positions must be finite, got {np.asarray(x).tolist()}')
+            raise ParameterError(f'positions must be finite, got {x.tolist()}')
         self.reading = self.sensor.read(x)
         if self._one is not None:
             return np.array([self._step_one(self.dt_s if dt_s is None else dt_s)])

@@ -82,6 +82,13 @@ class StageParams:
         return asdict(self)
 
 
+def finite(value: float, what: str) -> float:
+    """value, if it is a finite number; else ParameterError naming what it is."""
+    if not math.isfinite(value):
+        raise ParameterError(f'{what} must be finite, got {value}')
+    return value
+
+
 def validate_rate(rate_hz: float) -> float:
     """Check a stage or publish rate.
 

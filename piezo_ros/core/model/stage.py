@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 
 from piezo_ros.core.model.discretize import JointZoh, Zoh
 from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
-from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.model.params import ParameterError, StageParams, finite
 from piezo_ros.core.model.trace import BLOCK, CHUNK, block_response, joint_major
 
 Joints = StageParams | Sequence[StageParams]
@@ -148,7 +148,7 @@ class PiezoStage:
         if self._one:
             value = _one_value(u)
             if value is not None:  # one joint: the closed form on floats, in place, 3x faster
-                self._apply_one(_finite(value))
+                self._apply_one(finite(value, 'voltages'))
                 return
         u = np.array(u, float, ndmin=1)  # a copy: the caller's array stays the caller's
         if u.shape != self.u.shape:  # one for all (np.full: broadcast_to costs 3 us here)
@@ -257,7 +257,7 @@ class PiezoStage:
         if self._one:
             value = _one_value(u)
             if value is not None:  # one joint: both on floats, u and z not read back
-                z = self._update_one(self.z.item(), _finite(value) - self.u.item())
+                z = self._update_one(self.z.item(), finite(value, 'voltages') - self.u.item())
                 self.z[0], self.u[0] = z, value
                 self._advance_one(self._zoh, value, z)
                 return self.x
@@ -336,12 +336,6 @@ def _one_value(u: ArrayLike) -> float | None:
     if isinstance(u, (np.ndarray, np.floating)) and u.size == 1:
         return float(u.item())
     return None
-
-
-def _finite(u: float) -> float:
-    if not math.isfinite(u):
-        raise ParameterError(f'voltages must be finite, got {u}')
-    return u
 
 
 def _check_dt(dt: float) -> float:
