@@ -16,8 +16,9 @@ from piezo_ros.core.model.params import ParameterError
 
 def destroyed_if_refused(init: Callable[..., None]) -> Callable[..., None]:
     """Wrap a node's __init__ so that a node whose parameters (or anything else) are refused
-    destroys itself before the error goes on: left alone, its services stay in the graph and
-    its name taken on /rosout until the garbage collector finds it, in a test's process."""
+    destroys itself before the error goes on: left alone in a test's process, its entities
+    (the /clock subscription under use_sim_time) stay in the graph and its name taken on
+    /rosout until the garbage collector finds it."""
     @functools.wraps(init)
     def wrapped(self: Node, *args: Any, **kwargs: Any) -> None:
         try:

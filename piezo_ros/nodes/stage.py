@@ -23,9 +23,8 @@ from piezo_ros.core.control.servo import (SLEW_NONE_V_PER_S, SensorModel, Servo,
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, STROKE_MAX_M,
                                          VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
-                                         StageParams,
-                                         check_finite_model, joint_limits, joint_params,
-                                         validate_joint_names, validate_rate)
+                                         StageParams, check_finite_model, joint_limits,
+                                         joint_params, validate_joint_names, validate_rate)
 from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.core.model.stage import PiezoStage
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
