@@ -120,3 +120,22 @@ def triangles_recorded(p: StageParams, rate_hz: float,
     x = reference_linear(np.array(t_knots), np.array(u_knots), t, p)
     x = x + noise_m * np.random.default_rng(seed).standard_normal(t.size)
     return t, np.interp(t, t_knots, u_knots), x
+
+
+# numpy dispatches exp and expm1 to SIMD kernels (AVX-512 where the CPU has it) that may
+# differ from math's, and from each other at other array sizes, in the last bit: two code
+# paths are held together to a few units in the last place of the quantity's scale, never
+# to the bit (that only a rerun of the same path guarantees). On an AVX-512 CPU,
+# NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" puts numpy on its AVX2 kernels, which agree
+# with math's there: run the suite both ways to see a test that leans on the bit.
+ULPS = 8
+
+
+def assert_round_off(got, want, ulps: int = ULPS, scale: float | None = None) -> None:
+    """|got - want| within `ulps` units in the last place of scale (default: max |want|)."""
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape, (got.shape, want.shape)
+    scale = float(np.max(np.abs(want), initial=0.0)) if scale is None else scale
+    limit = ulps * np.spacing(scale) if scale > 0.0 else 0.0
+    worst = float(np.max(np.abs(got - want), initial=0.0))
+    assert worst <= limit, f'differs by {worst:.3g}, over {ulps} ulp of {scale:.3g} ({limit:.3g})'

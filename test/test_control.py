@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
-from reference import reference_held, reference_hysteresis
+from reference import assert_round_off, reference_held, reference_hysteresis
 
 from piezo_ros.core import ParameterError, PiezoStage, StageParams
 from piezo_ros.core.control import (InverseHysteresis, Pid, PidGains, RoundedTriangle,
@@ -190,13 +190,14 @@ def test_the_pid_is_its_stated_law_step_by_step(gains):
     for j in range(2):
         want = _scalar_pid(gains, low[j], high[j], zip(target[:, j], y[:, j], dt, ff[:, j]))
         np.testing.assert_allclose(got[:, j], want, rtol=1e-12, atol=1e-12)
-        # a PID of this joint alone takes its path on floats: the same voltages to the bit
+        # a PID of this joint alone takes its path on floats: the same voltages to a few ulp
         alone = Pid(gains, low[j:j + 1], high[j:j + 1])
         one = [alone.update(target[k, j], y[k, j:j + 1], dt[k], ff[k, j:j + 1])[0]
                for k in range(n)]
-        np.testing.assert_array_equal(one, got[:, j])
+        assert_round_off(one, got[:, j], ulps=4, scale=max(abs(low[j]), abs(high[j])))
         assert alone.saturated[0] == pid.saturated[j]
-        assert alone.integral[0] == pid.integral[j]
+        assert_round_off(alone.integral[0], pid.integral[j], ulps=4,
+                         scale=abs(pid.integral[j]))
     assert np.any(got == low) and np.any(got == high)  # both limits were in play
 
 

@@ -75,12 +75,16 @@ def test_the_replay_comparison_fails_on_a_small_error(one_cycle_bag, change):
     params = StageParams()
     if change in ('alpha', 'b', 'd'):
         params = params.with_values(**{change: getattr(params, change) * 1.02})
-    elif change == 'lost':
-        del events[len(events) // 3]
-    else:
-        i = len(events) // 3
-        events[i], events[i + 1] = (Applied(events[i].t_ns, events[i + 1].voltage),
-                                    Applied(events[i + 1].t_ns, events[i].voltage))
+    else:  # a command that changed the voltage, whatever the run recorded around it
+        i = next(i for i in range(len(events) // 3, len(events) - 1)
+                 if not events[i].rest and not events[i + 1].rest
+                 and np.any(events[i].voltage != events[i - 1].voltage)
+                 and np.any(events[i].voltage != events[i + 1].voltage))
+        if change == 'lost':
+            del events[i]
+        else:
+            events[i], events[i + 1] = (Applied(events[i].t_ns, events[i + 1].voltage),
+                                        Applied(events[i + 1].t_ns, events[i].voltage))
     x = replay(params, events, states.stamps_ns).displacement[:, 0]
     assert np.max(np.abs(x - states.position[:, 0])) > 1e-9 * np.max(states.position)
 

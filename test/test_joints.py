@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from reference import reference_held
+from reference import assert_round_off, reference_held
 from waves import paper_triangle
 
 from piezo_ros.core import (BoucWen, ParameterError, PiezoStage, StageParams,
@@ -77,8 +77,9 @@ def test_three_joints_equal_three_independent_references():
     for j, p in enumerate(JOINTS):
         ref = reference_held(u[:, j], 1e-3, p)
         assert np.max(np.abs(res.displacement[:, j] - ref)) <= 1e-8 * np.max(np.abs(ref))
-        np.testing.assert_array_equal(res.displacement[:, j],
-                                      simulate(u[:, j], 1e-3, p).displacement)
+        # the same trace path at another array size: SIMD kernels may differ in the last bit
+        assert_round_off(res.displacement[:, j], simulate(u[:, j], 1e-3, p).displacement,
+                         ulps=64)
 
 
 def test_joints_sharing_their_mechanics_apart_equal_each_alone():
@@ -89,7 +90,7 @@ def test_joints_sharing_their_mechanics_apart_equal_each_alone():
     res = simulate(u, 1e-3, joints)
     for j, p in enumerate(joints):
         alone = simulate(u[:, j], 1e-3, p)
-        np.testing.assert_array_equal(res.hysteresis[:, j], alone.hysteresis)
+        assert_round_off(res.hysteresis[:, j], alone.hysteresis)
         for got, want in ((res.displacement, alone.displacement),
                           (res.velocity, alone.velocity)):
             np.testing.assert_allclose(got[:, j], want, rtol=0,
@@ -104,7 +105,7 @@ def test_one_voltage_column_drives_every_joint_alike():
     for j, p in enumerate(JOINTS):
         alone = simulate(u, 1e-3, p)
         np.testing.assert_array_equal(res.voltage[:, j], u)
-        np.testing.assert_array_equal(res.hysteresis[:, j], alone.hysteresis)
+        assert_round_off(res.hysteresis[:, j], alone.hysteresis)
         np.testing.assert_allclose(res.displacement[:, j], alone.displacement, rtol=0,
                                    atol=1e-14 * np.max(np.abs(alone.displacement)))
 
@@ -150,7 +151,7 @@ def test_vector_hysteresis_equals_the_scalar_update(beta, gamma):
     np.testing.assert_allclose(path, rows, rtol=1e-11, atol=1e-20)
     one = BoucWen(ad[1:2], [beta], [gamma]).path(np.cumsum(du[:, 1:2], axis=0) + 7.0, 7.0,
                                                  -2e-6)
-    np.testing.assert_array_equal(one[:, 0], path[:, 1])  # alone as beside others
+    assert_round_off(one[:, 0], path[:, 1])  # alone as beside others
 
 
 @pytest.mark.parametrize('case', ['all away', 'all towards', 'all cross', 'some cross',
@@ -177,12 +178,15 @@ def test_vector_hysteresis_on_one_branch_for_all_joints(case):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-24)
     alone = [BoucWen(ad[j:j + 1], [p[j].beta], [p[j].gamma]).update_one(z[j], du[j])
              for j in range(50)]
-    assert alone == got.tolist()  # one joint on floats: the arrays' arithmetic, to the bit
+    # one joint on floats (math.expm1) against the arrays (numpy's SIMD expm1): the same
+    # closed form, a few ulp apart at most
+    for j in range(50):
+        assert_round_off(alone[j], got[j], ulps=4, scale=abs(z[j]) + abs(got[j]))
 
 
 def test_a_joint_s_path_does_not_depend_on_the_joints_beside_it():
     """Alone, a triangle's few zero crossings of z are searched one by one; beside 39 other
-    joints, all at once by bisection: the same samples, the same numbers."""
+    joints, all at once by bisection: the same samples, the same numbers to round-off."""
     p = StageParams()
     u = np.concatenate([paper_triangle(100.0, 1e-4, cycles=2), 40.0 - paper_triangle(
         70.0, 1e-4, f=2.0)])
@@ -190,10 +194,10 @@ def test_a_joint_s_path_does_not_depend_on_the_joints_beside_it():
     many = BoucWen([p.alpha * p.d] * 40, [p.beta] * 40, [p.gamma] * 40).path(
         np.repeat(u.reshape(-1, 1), 40, axis=1), 5.0, -1e-6)
     assert np.any(np.diff(np.sign(alone[:, 0])) != 0)
-    np.testing.assert_array_equal(many, np.repeat(alone, 40, axis=1))
+    assert_round_off(many, np.repeat(alone, 40, axis=1))
     shared = BoucWen([p.alpha * p.d], [p.beta], [p.gamma]).path(  # one set for all columns
         np.repeat(u.reshape(-1, 1), 40, axis=1), 5.0, -1e-6)
-    np.testing.assert_array_equal(shared, many)
+    assert_round_off(shared, many)
     z, before, want = -1e-6, 5.0, []
     for value in u.tolist():
         z = hysteresis_update(z, value - before, p.alpha * p.d, p.beta, p.gamma)
