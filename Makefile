@@ -21,6 +21,9 @@ $(DEPS_STAMP): requirements-ros.txt setup.py
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -r requirements-ros.txt
 	$(BIN)/pip install --quiet '.[test]'
+	@# Foxglove's own schema parser for test_bag, where npm is (the test says when it is absent)
+	-command -v npm >/dev/null && npm install --silent --no-audit --no-fund \
+		--prefix $(VENV)/node @foxglove/rosmsg@5.0.5
 	touch $@
 
 # a regular (not editable) install, so the ament index marker and config/ land in .venv/share

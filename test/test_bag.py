@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from bags import mcap_messages, rosbags_messages
+from bags import foxglove_unresolved, mcap_messages, rosbags_messages
 from mcap.reader import make_reader
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
@@ -82,7 +82,7 @@ def test_nested_definitions_decode(tmp_path):
     event = ParameterEvent(node='/piezo_stage', changed_parameters=[
         Parameter(name='alpha', value=ParameterValue(type=3, double_value=0.4))])
     definition = message_definition(msgtype)
-    assert '=' * 80 + '\nMSG: rcl_interfaces/msg/ParameterValue\n' in definition
+    assert '=' * 80 + '\nMSG: rcl_interfaces/ParameterValue\n' in definition
     with BagWriter(bag) as w:
         w.add_topic('/parameter_events', msgtype, definition)
         w.write('/parameter_events', serialize_message(event), T0)
@@ -98,6 +98,37 @@ def test_nested_definitions_decode(tmp_path):
         w.write('/diagnostics', serialize_message(array), T0)
     [(_, decoded)] = rosbags_messages(tmp_path / 'diag')['/diagnostics']
     assert decoded.status[0].values[0].value == '7'
+
+
+RECORDED_TYPES = ('sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray',
+                  'diagnostic_msgs/msg/DiagnosticArray', 'rcl_interfaces/msg/ParameterEvent',
+                  'rosgraph_msgs/msg/Clock', 'std_msgs/msg/Float64', 'std_msgs/msg/Bool')
+ROSMSG = Path(sys.prefix) / 'node' / 'node_modules' / '@foxglove' / 'rosmsg'
+PARSE_JS = """
+const {parse} = require(process.argv[1]);
+let text = '';
+process.stdin.on('data', (d) => { text += d; });
+process.stdin.on('end', () => { parse(text, {ros2: true}); console.log('parsed'); });
+"""
+
+
+@pytest.mark.parametrize('msgtype', RECORDED_TYPES)
+def test_schemas_name_nested_types_as_their_fields_spell_them(msgtype):
+    """As rosbag2 writes them ('MSG: std_msgs/Header'): Foxglove looks a field's type up by
+    the name the field spells, and found none under 'std_msgs/msg/Header'."""
+    definition = message_definition(msgtype)
+    assert foxglove_unresolved(definition) == []
+    nested = [line[5:] for line in definition.splitlines() if line.startswith('MSG: ')]
+    assert len(nested) == len(set(nested)) and all(n.count('/') == 1 for n in nested)
+
+
+@pytest.mark.skipif(shutil.which('node') is None or not ROSMSG.is_dir(),
+                    reason='node or @foxglove/rosmsg (make venv installs it where npm is) absent')
+@pytest.mark.parametrize('msgtype', RECORDED_TYPES)
+def test_foxglove_s_own_parser_reads_every_schema(msgtype):
+    proc = subprocess.run(['node', '-e', PARSE_JS, str(ROSMSG)], input=message_definition(
+        msgtype), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == 'parsed', proc.stderr
 
 
 def test_existing_path_refused_and_untouched(tmp_path):

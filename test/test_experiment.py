@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bags import foxglove_unresolved
 from mcap.reader import make_reader
 
 from piezo_ros.cli.experiment import ExperimentError, ExperimentRun
@@ -64,6 +65,14 @@ def test_one_cycle_equals_the_replay_of_its_input_timeline(one_cycle_bag):
     for field in ('peak_displacement_m', 'residual_displacement_m', 'loop_width_m'):
         assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 1e-12 * peak
     assert row.node.peak_lag_s == row.offline.peak_lag_s
+
+
+def test_every_schema_the_recorder_wrote_resolves_as_foxglove_looks_it_up(one_cycle_bag):
+    with open(bag_files(one_cycle_bag)[0], 'rb') as stream:
+        schemas = make_reader(stream).get_summary().schemas.values()
+    assert {'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64'} <= {s.name for s in schemas}
+    for schema in schemas:
+        assert foxglove_unresolved(schema.data.decode()) == [], schema.name
 
 
 @pytest.mark.parametrize('change', ['alpha', 'b', 'd', 'lost', 'reordered'])

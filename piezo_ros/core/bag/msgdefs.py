@@ -21,7 +21,7 @@ def prefixes() -> list[Path]:
 
 
 def find_msg_file(msgtype: str) -> Path:
-    """Path of the .msg file of 'pkg/msg/Type'.
+    """Path of the .msg file of 'pkg/msg/Type' (or 'pkg/Type', as a field spells it).
 
     Raises:
         BagError: If no prefix has it.
@@ -35,34 +35,39 @@ def find_msg_file(msgtype: str) -> Path:
 
 
 def message_definition(msgtype: str) -> str:
-    """The ros2msg schema: the type's .msg text, then each nested type after a separator.
+    """The ros2msg schema of msgtype, as rosbag2 writes it.
 
-    Nested definitions follow as '=' * 80, 'MSG: pkg/msg/Type' and the text, each type once,
-    in the order first used, as rosbag2 writes them.
+    The type's .msg text, then each nested type once, depth first, each after a line of 80
+    '=' and 'MSG: ' with its name as the referring field spells it ('std_msgs/Header', not
+    'std_msgs/msg/Header'; a bare 'Type' is the referring package's). Readers such as
+    Foxglove's look a field's type up under exactly that name.
     """
-    main = find_msg_file(msgtype).read_text()
-    parts, seen, queue = [main.rstrip('\n')], {msgtype}, _dependencies(msgtype, main)
-    while queue:
-        dep = queue.pop(0)
-        if dep in seen:
-            continue
-        seen.add(dep)
-        text = find_msg_file(dep).read_text()
-        parts.append(f'{SEPARATOR}\nMSG: {dep}\n{text.rstrip(chr(10))}')
-        queue.extend(_dependencies(dep, text))
-    return '\n'.join(parts) + '\n'
+    seen: set[str] = set()
+
+    def text_with_dependencies(name: str) -> str:
+        text = find_msg_file(name).read_text()
+        out = [text]
+        for dep in _dependencies(name, text):
+            if dep not in seen:
+                seen.add(dep)
+                out.append(f'\n{SEPARATOR}\nMSG: {dep}\n{text_with_dependencies(dep)}')
+        return ''.join(out)
+    return text_with_dependencies(msgtype)
 
 
 def _split(msgtype: str) -> tuple[str, str, str]:
     parts = msgtype.split('/')
+    if len(parts) == 2 and all(parts):
+        return parts[0], 'msg', parts[1]
     if len(parts) != 3 or not all(parts):
         raise BagError(f'message type must look like pkg/msg/Type, got {msgtype!r}')
     return parts[0], parts[1], parts[2]
 
 
 def _dependencies(msgtype: str, text: str) -> list[str]:
+    """The complex field types of a .msg text, each once, sorted (as rosbag2's std::set)."""
     pkg = msgtype.split('/')[0]
-    deps = []
+    deps = set()
     for raw in text.splitlines():
         line = raw.split('#', 1)[0].strip()
         if not line:
@@ -73,11 +78,5 @@ def _dependencies(msgtype: str, text: str) -> list[str]:
         base = re.sub(r'\[.*\]$', '', fieldtype).split('<=')[0]
         if base in PRIMITIVES:
             continue
-        if '/' in base:
-            dep_pkg, dep_name = base.split('/')[0], base.split('/')[-1]
-        elif base == 'Header':
-            dep_pkg, dep_name = 'std_msgs', 'Header'
-        else:
-            dep_pkg, dep_name = pkg, base
-        deps.append(f'{dep_pkg}/msg/{dep_name}')
-    return deps
+        deps.add(base if '/' in base else f'{pkg}/{base}')
+    return sorted(deps)
