@@ -164,7 +164,7 @@ def latency(n: int = 200) -> list:
             state.update(x=msg.data, received=info['received_timestamp'], callback=time.time_ns())
         probe.node.create_subscription(Float64, 'displacement', on_x, 10)
         pub = probe.node.create_publisher(Float64, 'voltage', 10)
-        reset = probe.node.create_client(Trigger, 'reset')
+        reset = probe.node.create_client(Trigger, 'piezo_stage/reset')
         probe.spin_until(lambda: reset.service_is_ready() and pub.get_subscription_count(),
                          30.0, 'the stage')
         received, callback = [], []

@@ -50,6 +50,28 @@ def recorder(g, bag: Path, **params) -> RecorderNode:
     return g.add(RecorderNode(context=g.context, parameter_overrides=overrides))
 
 
+def test_every_node_serves_its_services_under_its_own_name(tmp_path):
+    """`ros2 service call /stop` reached the recorder and closed its bag when the user meant
+    the waveform: each node's services are private to it."""
+    with graph() as g:
+        nodes = [g.add(PiezoStageNode(context=g.context)), g.add(WaveformNode(
+            context=g.context, parameter_overrides=[Parameter('autostart', value=False)])),
+            recorder(g, tmp_path / 'bag')]
+        wanted = {'/piezo_stage/reset', '/piezo_waveform/start', '/piezo_waveform/stop',
+                  '/piezo_recorder/stop'}
+
+        def triggers() -> dict[str, list[str]]:
+            return {n.get_name(): sorted(name for name, types in
+                                         n.get_service_names_and_types_by_node(
+                                             n.get_name(), '/')
+                                         if types == ['std_srvs/srv/Trigger'])
+                    for n in nodes}
+        g.wait_for(lambda: set(sum(triggers().values(), [])) == wanted, what='the services')
+        assert triggers() == {'piezo_stage': ['/piezo_stage/reset'],
+                              'piezo_waveform': ['/piezo_waveform/start', '/piezo_waveform/stop'],
+                              'piezo_recorder': ['/piezo_recorder/stop']}
+
+
 def test_records_stage_and_waveform_with_provenance(tmp_path):
     bag = tmp_path / 'run'
     topics = ['voltage', 'joint_states', 'applied_commands', 'displacement', 'waveform_done',
@@ -79,7 +101,7 @@ def test_records_stage_and_waveform_with_provenance(tmp_path):
         client = AsyncParameterClient(probe, 'piezo_stage')
         assert client.wait_for_services(timeout_sec=5.0)
         g.wait_future(client.set_parameters([Parameter('alpha', value=0.39)]))
-        start = probe.create_client(Trigger, 'start')
+        start = probe.create_client(Trigger, '/piezo_waveform/start')
         assert start.wait_for_service(timeout_sec=5.0)
         g.wait_future(start.call_async(Trigger.Request()))
         g.wait_for(lambda: wave.done, what='one waveform cycle')
@@ -395,7 +417,7 @@ def test_all_topics_follows_new_topics_and_stop_service_closes(tmp_path):
         for i in range(10):
             pub.publish(Float64(data=float(i)))
         g.wait_for(lambda: rec.received['/appears_later'] == 10, what='10 messages')
-        stop = node.create_client(Trigger, 'stop')
+        stop = node.create_client(Trigger, '/piezo_recorder/stop')
         assert stop.wait_for_service(timeout_sec=5.0)
         response = g.wait_future(stop.call_async(Trigger.Request()))
         assert response.success and rec.finished.done()

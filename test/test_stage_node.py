@@ -163,7 +163,7 @@ def test_reset_service_returns_to_rest():
         probe.command(stage, 90.0)
         probe.tick(T0_NS + 30 * P_NS)
         assert probe.states.x()[-1] > 0.0
-        client = probe.node.create_client(Trigger, 'reset')
+        client = probe.node.create_client(Trigger, '/piezo_stage/reset')
         assert client.wait_for_service(timeout_sec=5.0)
         response = g.wait_future(client.call_async(Trigger.Request()))
         assert response.success
@@ -200,6 +200,35 @@ def test_parameters_set_and_rejected_through_a_parameter_client():
         values = g.wait_future(client.get_parameters(['m', 'voltage_min'])).values
         assert [v.double_value for v in values] == [2.17, -30.0]
         assert values[0].type == ParameterType.PARAMETER_DOUBLE
+
+
+def test_numbers_stay_doubles_whatever_their_yaml_type_and_a_string_is_explained():
+    """`ros2 param set /piezo_stage alpha 1` sends an integer, `... b 1e308` the string
+    '1e308' (YAML 1.1): the first is stored as the double it means, the second refused with
+    how to write it."""
+    with graph() as g:
+        stage = sim_stage(g, alpha=1, k=[250000])  # integers at start-up too
+        probe = Probe(g)
+        client = AsyncParameterClient(probe.node, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=5.0)
+        [alpha, k] = g.wait_future(client.get_parameters(['alpha', 'k'])).values
+        assert (alpha.type, alpha.double_value) == (ParameterType.PARAMETER_DOUBLE, 1.0)
+        assert (k.type, list(k.double_array_value)) == (
+            ParameterType.PARAMETER_DOUBLE_ARRAY, [250000.0])
+        results = set_params(g, client, alpha=0, rate_hz=500, kp=3)
+        assert all(r.successful for r in results), results
+        values = g.wait_future(client.get_parameters(['alpha', 'rate_hz', 'kp'])).values
+        assert [(v.type, v.double_value) for v in values] == [
+            (ParameterType.PARAMETER_DOUBLE, 0.0), (ParameterType.PARAMETER_DOUBLE, 500.0),
+            (ParameterType.PARAMETER_DOUBLE, 3.0)]
+        assert stage.runner.period_ns == 2_000_000
+        for name in ('b', 'rate_hz'):
+            [refused] = set_params(g, client, **{name: '1e308'})
+            assert not refused.successful
+            assert refused.reason == (f"{name} arrived as the string '1e308': ROS reads "
+                                      'parameters as YAML 1.1, where a float needs a dot '
+                                      '(write 1.0e+308)')
+        assert stage.get_parameter('b').value == StageParams().b
 
 
 def test_live_change_takes_effect_on_next_tick_and_keeps_state():

@@ -73,8 +73,8 @@ def test_stop_and_start_services():
     with graph() as g:
         node = sim_waveform(g, autostart=False)
         listener = Listener(g)
-        client_start = listener.node.create_client(Trigger, 'start')
-        client_stop = listener.node.create_client(Trigger, 'stop')
+        client_start = listener.node.create_client(Trigger, '/piezo_waveform/start')
+        client_stop = listener.node.create_client(Trigger, '/piezo_waveform/stop')
         assert client_start.wait_for_service(timeout_sec=5.0)
         listener.tick(T0_NS, expect_sample=False)
         g.wait_for(lambda: node.get_clock().now().nanoseconds == T0_NS, what='clock')
@@ -168,7 +168,7 @@ def test_exit_when_done_ends_the_process_after_the_final_value():
                                 cwd=REPO, text=True,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         try:
-            start = node.create_client(Trigger, 'start')
+            start = node.create_client(Trigger, '/piezo_waveform/start')
             g.wait_for(lambda: start.service_is_ready() and sub.get_publisher_count() > 0,
                        timeout_s=30.0, what='the waveform process, matched')
             response = g.call(start, Trigger.Request(), took_effect=lambda: bool(values))

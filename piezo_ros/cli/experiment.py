@@ -83,8 +83,8 @@ class ExperimentRun:
                 self.procs[name] = subprocess.Popen(  # the child keeps its own copy of the file
                     [sys.executable, '-m', module, '--ros-args', *params],
                     stdout=log, stderr=subprocess.STDOUT, env=child_env())
-        start = node.create_client(Trigger, names.START)
-        stop = node.create_client(Trigger, names.STOP)
+        start = node.create_client(Trigger, names.service_of(names.WAVEFORM_NODE, names.START))
+        stop = node.create_client(Trigger, names.service_of(names.RECORDER_NODE, names.STOP))
         done: list[bool] = []
         node.create_subscription(Bool, names.WAVEFORM_DONE, lambda m: done.append(m.data),
                                  DONE_QOS)

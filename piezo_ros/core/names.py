@@ -20,8 +20,22 @@ DISPLACEMENT = 'displacement'           # std_msgs/Float64 [m], first joint
 HYSTERESIS = 'hysteresis'               # std_msgs/Float64 [m], first joint
 APPLIED_VOLTAGE = 'applied_voltage'     # std_msgs/Float64 [V], first joint
 DIAGNOSTICS = 'diagnostics'
-RESET = 'reset'
 # waveform
 WAVEFORM_DONE = 'waveform_done'
-START = 'start'
-STOP = 'stop'
+
+# services, private to their node ('~/stop' of the waveform is /<ns>/piezo_waveform/stop), so
+# that two nodes never serve one name: the server creates private(NAME), a client calls
+# service_of(NODE, NAME)
+RESET = 'reset'                         # stage: back to rest
+START = 'start'                         # waveform: play from t = 0
+STOP = 'stop'                           # waveform: stop playing; recorder: close the bag
+
+
+def private(service: str) -> str:
+    """The name a node serves `service` under: its own namespace."""
+    return f'~/{service}'
+
+
+def service_of(node: str, service: str) -> str:
+    """The relative name a client calls `service` of the node named `node` by."""
+    return f'{node}/{service}'

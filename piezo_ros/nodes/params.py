@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
 
-from piezo_ros.core.model.params import ParameterError
+from piezo_ros.core.model.params import ParameterError, yaml_float_hint
 
 
 def destroyed_if_refused(init: Callable[..., None]) -> Callable[..., None]:
@@ -40,9 +40,43 @@ def describe(description: str, low: float | None = None,
 
 
 def declare(node: Node, specs: Iterable[tuple[str, Any, ParameterDescriptor]]) -> dict[str, Any]:
-    """Declare parameters and return their start-up values by name."""
-    return {name: node.declare_parameter(name, default, descriptor).value
-            for name, default, descriptor in specs}
+    """Declare parameters and return their start-up values by name.
+
+    A parameter whose default is a float stays a double (or double array) whatever YAML
+    type a value arrives as: `-p alpha:=1` or `ros2 param set ... alpha 1` send an integer,
+    which a dynamically typed parameter would otherwise keep as its type.
+    """
+    specs = list(specs)
+    doubles = {name for name, default, _ in specs if type(default) is float}
+    values = {}
+    for name, default, descriptor in specs:
+        value = node.declare_parameter(name, default, descriptor).value
+        if name in doubles and _is_integer(value):
+            node.set_parameters([_as_double(Parameter(name, value=value))])
+            value = node.get_parameter(name).value
+        values[name] = value
+    if doubles:
+        node.add_pre_set_parameters_callback(
+            lambda parameters: [_as_double(p) if p.name in doubles else p for p in parameters])
+    return values
+
+
+def _is_integer(value: Any) -> bool:
+    """An integer, or a non-empty array of them (not a bool)."""
+    if isinstance(value, (list, tuple)) or hasattr(value, 'tolist'):
+        values = list(value)
+        return bool(values) and all(_is_integer(v) for v in values)
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _as_double(parameter: Parameter) -> Parameter:
+    """An integer (array) parameter as a double (array) one; any other as it is."""
+    if parameter.type_ is Parameter.Type.INTEGER:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
+    if parameter.type_ is Parameter.Type.INTEGER_ARRAY:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE_ARRAY,
+                         [float(v) for v in parameter.value])
+    return parameter
 
 
 def guard(node: Node, names: Iterable[str],
@@ -76,10 +110,23 @@ class AtomicParameterService(ParameterService):
 
     def _set_parameters_callback(self, request, response):
         node = self._get_node()
+        parameters = [Parameter.from_parameter_msg(p) for p in request.parameters]
         try:
-            result = node.set_parameters_atomically(
-                [Parameter.from_parameter_msg(p) for p in request.parameters])
+            hint = next(filter(None, (_string_for_a_double(node, p) for p in parameters)), None)
+            result = SetParametersResult(successful=False, reason=hint) if hint else \
+                node.set_parameters_atomically(parameters)
         except ParameterNotDeclaredException as exc:
             result = SetParametersResult(successful=False, reason=str(exc))
         response.results = [result] * len(request.parameters)
         return response
+
+
+def _string_for_a_double(node: Node, parameter: Parameter) -> str | None:
+    """The YAML 1.1 hint for a number sent as a string to a double parameter, else None
+    (rclpy's own reason would only name the types)."""
+    if parameter.type_ is not Parameter.Type.STRING or not node.has_parameter(parameter.name):
+        return None
+    if node.get_parameter(parameter.name).type_ not in (Parameter.Type.DOUBLE,
+                                                        Parameter.Type.DOUBLE_ARRAY):
+        return None
+    return yaml_float_hint(parameter.name, parameter.value)

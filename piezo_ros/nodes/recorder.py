@@ -128,7 +128,7 @@ class RecorderNode(Node):
         self._writer.add_metadata('piezo_recorder', {
             'host': socket.gethostname(), 'started_ns': str(self.get_clock().now().nanoseconds),
             'parameters': json.dumps(self._p)})
-        self.create_service(Trigger, 'stop', self._on_stop)
+        self.create_service(Trigger, names.private(names.STOP), self._on_stop)
         self._pub_diag = diagnostics_publisher(self)
         self._discover()
         self.create_timer(self._p['discovery_period_s'], self._discover)

@@ -178,7 +178,7 @@ class PiezoStageNode(Node):
                           (Float64MultiArray, names.VOLTAGE_COMMANDS, self._on_voltage_commands),
                           (JointState, names.JOINT_COMMANDS, self._on_joint_commands))]
         self._position_sub = None  # `position` is listened to in servo mode only
-        self.create_service(Trigger, names.RESET, self._on_reset)
+        self.create_service(Trigger, names.private(names.RESET), self._on_reset)
         guard(self, [name for name, _, _ in PARAMETERS + SERVO],
               lambda v: _check(v, self._joints))
         self.add_post_set_parameters_callback(self._on_parameters_set)

@@ -62,8 +62,8 @@ class WaveformNode(Node):
         # nodes/stage.py
         self._pub = self.create_publisher(Float64, names.VOLTAGE, 100)
         self._pub_done = self.create_publisher(Bool, names.WAVEFORM_DONE, DONE_QOS)
-        self.create_service(Trigger, names.START, self._on_start)
-        self.create_service(Trigger, names.STOP, self._on_stop)
+        self.create_service(Trigger, names.private(names.START), self._on_start)
+        self.create_service(Trigger, names.private(names.STOP), self._on_stop)
         guard(self, [name for name, _, _ in PARAMETERS], _check)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._start_ns: int | None = None

@@ -119,6 +119,27 @@ def validate_voltage_range(voltage_min: float, voltage_max: float) -> tuple[floa
 PHYSICAL = ('m', 'b', 'k', 'd', 'alpha', 'beta', 'gamma', 'f_ext')
 
 
+def yaml_float_hint(name: str, value: Any) -> str | None:
+    """Why a number meant for `name` arrived as a string, and how to write it, or None.
+
+    ROS parameters are YAML 1.1, where a float needs a dot and a signed exponent:
+    `ros2 param set ... b 1e308` sends the string '1e308'.
+    """
+    if not isinstance(value, str):
+        return None
+    try:
+        number = float(value)
+    except ValueError:
+        return None
+    if not math.isfinite(number):
+        return None
+    mantissa, e, exponent = repr(number).partition('e')
+    written = (mantissa if '.' in mantissa else mantissa + '.0') \
+        + (e + exponent if exponent.startswith(('+', '-')) else e and e + '+' + exponent)
+    return (f'{name} arrived as the string {value!r}: ROS reads parameters as YAML 1.1, where '
+            f'a float needs a dot (write {written})')
+
+
 def per_joint(name: str, value: Any, joints: int) -> list[float]:
     """A parameter's value for each joint: a number for all of them, or one per joint.
 
@@ -128,8 +149,8 @@ def per_joint(name: str, value: Any, joints: int) -> list[float]:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return [float(value)] * joints
     if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
-        raise ParameterError(f'{name} must be a number or {joints} numbers (one per joint), '
-                             f'got {value!r}')
+        raise ParameterError(yaml_float_hint(name, value) or f'{name} must be a number or '
+                             f'{joints} numbers (one per joint), got {value!r}')
     values = list(value)
     if len(values) != joints:
         raise ParameterError(f'{name} has {len(values)} values for {joints} joint(s)')
