@@ -75,7 +75,8 @@ def topics_in(bag: Path) -> set[str]:
 
 # asked again while neither the response nor voltage came (Fast-DDS can drop a first response)
 START = ('import rclpy, sys\nfrom std_msgs.msg import Float64\nfrom std_srvs.srv import Trigger\n'
-         'rclpy.init()\nn = rclpy.create_node("starter")\nc = n.create_client(Trigger, "piezo_waveform/start")\n'
+         'rclpy.init()\nn = rclpy.create_node("starter")\n'
+         'c = n.create_client(Trigger, "piezo_waveform/start")\n'
          'seen = []\nn.create_subscription(Float64, "voltage", seen.append, 10)\n'
          'assert c.wait_for_service(timeout_sec=30)\n'
          'for _ in range(5):\n'
