@@ -50,7 +50,7 @@ def test_samples_match_the_function_and_cycles_end_the_run():
     with graph() as g:
         node = sim_waveform(g, amplitude=90.0, frequency_hz=2.0, cycles=2, symmetry=0.4)
         listener = Listener(g)
-        g.wait_for(lambda: listener.node.count_publishers('voltage') > 0, what='discovery')
+        g.wait_for(lambda: node.matched_subscribers > 0, what='discovery')
         n = 100  # 1 s = two 0.5 s cycles
         for k in range(n):
             listener.tick(T0_NS + k * P_NS)
@@ -67,6 +67,37 @@ def test_samples_match_the_function_and_cycles_end_the_run():
         late.create_subscription(Bool, 'waveform_done', lambda m: done.append(m.data), DONE_QOS)
         g.wait_for(lambda: done == [True], what='latched completion for a late subscriber')
         assert len(listener.values) == count  # nothing after the end
+
+
+def test_it_waits_for_its_subscribers_and_then_plays_from_the_start(capfd):
+    """A waveform started before its readers had matched played into the void: with
+    wait_for_subscribers it plays from t = 0 once that many have matched, and says it waits."""
+    with graph() as g:
+        node = sim_waveform(g, amplitude=70.0, frequency_hz=5.0, cycles=1,
+                            wait_for_subscribers=2)
+        first = Listener(g)
+        g.wait_for(lambda: node.matched_subscribers == 1, what='the first subscriber')
+        for k in range(5):  # time passes; nothing is played to one reader
+            first.tick(T0_NS + k * P_NS, expect_sample=False)
+            g.wait_for(lambda: node.get_clock().now().nanoseconds == T0_NS + k * P_NS,
+                       what='the clock')
+            g.executor.spin_once(timeout_sec=0.02)
+        assert first.values == [] and not node.done
+        second = g.add(Node('second_listener', context=g.context))
+        heard: list[float] = []
+        second.create_subscription(Float64, 'voltage', lambda m: heard.append(m.data), 100)
+        g.wait_for(lambda: node.matched_subscribers == 2, what='the second subscriber')
+        start = T0_NS + 10 * P_NS
+        for k in range(21):  # one 0.2 s cycle, then the final value
+            first.tick(start + k * P_NS)
+        g.wait_for(lambda: len(heard) == 21, what='the cycle on the second reader')
+        expected = Waveform(amplitude=70.0, frequency_hz=5.0, cycles=1).sample(
+            np.arange(21) * 0.01)
+        np.testing.assert_allclose(first.values, expected, rtol=0, atol=1e-12)
+        assert heard == first.values and node.done
+    log = capfd.readouterr().err
+    assert 'waiting for 2 subscriber(s) of /voltage (1 matched) before playing' in log
+    assert '2 subscriber(s) matched after' in log
 
 
 def test_stop_and_start_services():

@@ -1,6 +1,7 @@
 """The waveform node: publishes a drive voltage computed from elapsed clock time."""
 from __future__ import annotations
 
+import time
 from dataclasses import fields
 from typing import Any
 
@@ -13,7 +14,8 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
 from piezo_ros.core import names
-from piezo_ros.core.model.params import RATE_HZ_MAX, RATE_HZ_MIN, validate_rate
+from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterError,
+                                         validate_rate)
 from piezo_ros.core.signals.waveforms import SHAPES, Waveform
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
                                     destroyed_if_refused, guard)
@@ -36,8 +38,12 @@ PARAMETERS = (
     ('dwell_s', _W.dwell_s, describe('time on each step level [s]')),
     ('rate_hz', 1000.0, describe('publish rate [Hz]', RATE_HZ_MIN, RATE_HZ_MAX)),
     ('autostart', True, describe('start playing at start-up')),
+    ('wait_for_subscribers', 1, describe('play from t = 0 once voltage has this many matched '
+                                         'subscriptions (as ros2 topic pub -w); 0 = at once')),
     ('exit_when_done', False, describe('end the process after the last cycle')),
 )
+WAIT_MAX = 1000
+WAIT_LOG_S = 3.0  # how often a waiting waveform says so
 DONE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -45,6 +51,9 @@ DONE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 def _check(values: dict[str, Any]) -> tuple[Waveform, float]:
     """Validate a full parameter set; raises ParameterError with the reason."""
     shape = {n: values[n] for n in SHAPE_FIELDS} | {'levels': tuple(values['levels'])}
+    if not 0 <= values['wait_for_subscribers'] <= WAIT_MAX:
+        raise ParameterError(f'wait_for_subscribers must be from 0 to {WAIT_MAX}, got '
+                             f"{values['wait_for_subscribers']}")
     return Waveform(**shape), validate_rate(values['rate_hz'])
 
 
@@ -67,6 +76,8 @@ class WaveformNode(Node):
         guard(self, [name for name, _, _ in PARAMETERS], _check)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._start_ns: int | None = None
+        self._waiting_since: float | None = None  # steady clock [s], while waiting
+        self._waiting_logged = 0.0
         self.finished = Future()  # completed after the last cycle when exit_when_done is set
         self.exit_status = 0
         self._playing, self._finished = bool(values['autostart']), False
@@ -77,6 +88,11 @@ class WaveformNode(Node):
     def waveform(self) -> Waveform:
         """The waveform being played."""
         return self._waveform
+
+    @property
+    def matched_subscribers(self) -> int:
+        """Subscriptions matched by the voltage publisher."""
+        return self._pub.get_subscription_count()
 
     @property
     def done(self) -> bool:
@@ -90,6 +106,8 @@ class WaveformNode(Node):
         if now == 0:
             return  # sim time without a /clock yet
         if self._start_ns is None:
+            if not self._subscribers_ready():
+                return
             self._start_ns = now
         elapsed = (now - self._start_ns) * 1e-9
         w = self._waveform
@@ -97,6 +115,30 @@ class WaveformNode(Node):
             self._finish()
             return
         self._pub.publish(Float64(data=w.value(elapsed)))
+
+    def _subscribers_ready(self) -> bool:
+        """Whether voltage has the subscriptions to wait for; says every few seconds that it
+        waits, and for how long (on the steady clock: sim time may stand still)."""
+        wanted = self.get_parameter('wait_for_subscribers').value
+        matched = self.matched_subscribers
+        if matched >= wanted:
+            if self._waiting_since is not None:
+                waited = time.monotonic() - self._waiting_since
+                self.get_logger().info(f'{matched} subscriber(s) matched after {waited:.1f} s: '
+                                       'playing from t = 0')
+                self._waiting_since = None
+            return True
+        now = time.monotonic()
+        if self._waiting_since is None:
+            self._waiting_since = self._waiting_logged = now
+            self.get_logger().info(f'waiting for {wanted} subscriber(s) of '
+                                   f'{self._pub.topic_name} ({matched} matched) before playing')
+        elif now - self._waiting_logged >= WAIT_LOG_S:
+            self._waiting_logged = now
+            self.get_logger().info(
+                f'still waiting for {wanted} subscriber(s) of {self._pub.topic_name} '
+                f'({matched} matched) after {now - self._waiting_since:.0f} s')
+        return False
 
     def _finish(self) -> None:
         w = self._waveform
