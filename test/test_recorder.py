@@ -312,9 +312,9 @@ def test_a_publisher_restarted_or_joined_is_not_a_loss(tmp_path):
 
 HELD_IN_DDS = """
 import sys
-from piezo_ros.nodes.recorder import bound_reader_queues
+from piezo_ros.nodes.fastdds import RECORDER, use_profile
 if sys.argv[1] == 'bounded':
-    bound_reader_queues()
+    use_profile(RECORDER)
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from std_msgs.msg import Float64
@@ -355,16 +355,16 @@ def test_the_recorder_executable_bounds_what_waits_in_its_dds_readers():
 
 
 def test_a_profiles_file_of_the_users_own_is_left_alone():
-    from piezo_ros.nodes.recorder import READER_LIMITS, bound_reader_queues
+    from piezo_ros.nodes.fastdds import RECORDER, use_profile
     for env in ({'FASTRTPS_DEFAULT_PROFILES_FILE': 'mine.xml'},
                 {'FASTDDS_DEFAULT_PROFILES_FILE': 'mine.xml'},
                 {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}):
         before = dict(env)
-        bound_reader_queues(env)
+        assert not use_profile(RECORDER, env)
         assert env == before
     env = {'RMW_IMPLEMENTATION': 'rmw_fastrtps_dynamic_cpp'}
-    bound_reader_queues(env)
-    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(READER_LIMITS)
+    assert use_profile(RECORDER, env)
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(RECORDER)
 
 
 def test_sigkill_leaves_readable_chunks_and_recovers(tmp_path):

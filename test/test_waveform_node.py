@@ -50,7 +50,7 @@ def test_samples_match_the_function_and_cycles_end_the_run():
     with graph() as g:
         node = sim_waveform(g, amplitude=90.0, frequency_hz=2.0, cycles=2, symmetry=0.4)
         listener = Listener(g)
-        g.wait_for(lambda: node.matched_subscribers > 0, what='discovery')
+        g.wait_for(lambda: node.ready, what='discovery')
         n = 100  # 1 s = two 0.5 s cycles
         for k in range(n):
             listener.tick(T0_NS + k * P_NS)
@@ -86,7 +86,7 @@ def test_it_waits_for_its_subscribers_and_then_plays_from_the_start(capfd):
         second = g.add(Node('second_listener', context=g.context))
         heard: list[float] = []
         second.create_subscription(Float64, 'voltage', lambda m: heard.append(m.data), 100)
-        g.wait_for(lambda: node.matched_subscribers == 2, what='the second subscriber')
+        g.wait_for(lambda: node.ready, what='the second subscriber, settled')
         start = T0_NS + 10 * P_NS
         for k in range(21):  # one 0.2 s cycle, then the final value
             first.tick(start + k * P_NS)
@@ -110,6 +110,7 @@ def test_stop_and_start_services():
         listener.tick(T0_NS, expect_sample=False)
         g.wait_for(lambda: node.get_clock().now().nanoseconds == T0_NS, what='clock')
         assert listener.values == []
+        g.wait_for(lambda: node.ready, what='the listener matched, settled')
         assert g.wait_future(client_start.call_async(Trigger.Request())).success
         for k in range(1, 6):
             listener.tick(T0_NS + k * P_NS)

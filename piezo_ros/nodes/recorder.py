@@ -4,7 +4,6 @@ from __future__ import annotations
 import importlib
 import itertools
 import json
-import os
 import socket
 import sys
 import threading
@@ -27,6 +26,7 @@ from piezo_ros.core.bag.copies import CopyFilter, sample_key
 from piezo_ros.core.bag.metadata import qos_yaml
 from piezo_ros.core.bag.sequence import SequenceGaps
 from piezo_ros.core.model.params import ParameterError
+from piezo_ros.nodes import fastdds
 from piezo_ros.nodes.diagnostics import ERROR, OK, diagnostics_publisher, publish_status
 from piezo_ros.nodes.intake import queued_with_info, wants_info, with_info
 from piezo_ros.nodes.params import declare, destroyed_if_refused
@@ -416,32 +416,13 @@ class RecorderNode(Node):
         return response
 
 
-READER_LIMITS = Path(__file__).with_name('recorder_fastdds.xml')
-PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
-
-
-def bound_reader_queues(environ=os.environ) -> None:
-    """Have Fast DDS keep at most 1000 messages per reader in this process (its default is
-    5000), unless the user gave a profiles file of their own.
-
-    What waits in a reader's DDS queue is lost at a kill, uncounted by the flush interval.
-    Publishers asking more than the recorder takes, a kill lost 0.25-0.67 s with 5000 at a
-    0.5 s interval (six runs), 0.27-0.45 s with 1000 (ten). The limit is not a ROS QoS
-    policy, so rclpy cannot set it per subscription, and Fast DDS reads the file once, when
-    the process's first participant is created.
-    """
-    fastdds = environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp').startswith('rmw_fastrtps')
-    if fastdds and not any(environ.get(k) for k in PROFILE_VARIABLES):
-        environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(READER_LIMITS)
-
-
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_recorder`."""
-    bound_reader_queues()
     # while the writing thread compresses and indexes a chunk, the executor thread waits for
     # the GIL up to the switch interval before it can stamp a message: 0.5 ms, not 5 ms
     sys.setswitchinterval(5e-4)
-    run(names.RECORDER_NODE, RecorderNode, args, on_repeated_signal=RecorderNode.abandon)
+    run(names.RECORDER_NODE, RecorderNode, args, on_repeated_signal=RecorderNode.abandon,
+        profile=fastdds.RECORDER)
 
 
 if __name__ == '__main__':

@@ -7,6 +7,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import rclpy
@@ -21,6 +22,7 @@ from rclpy.task import Future
 from piezo_ros.core import names
 from piezo_ros.core.bag import BagError
 from piezo_ros.core.model.params import ParameterError
+from piezo_ros.nodes import fastdds
 from piezo_ros.nodes.realtime import use_fifo
 
 RCLError = _rclpy.RCLError
@@ -138,7 +140,8 @@ def _ending(pid: int) -> bool:
 
 
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
-        on_repeated_signal: Callable[[Node], None] | None = None) -> None:
+        on_repeated_signal: Callable[[Node], None] | None = None,
+        profile: Path = fastdds.NODES) -> None:
     """Spin the node made by factory until SIGINT, SIGTERM, SIGHUP, SIGQUIT, an external
     shutdown or, for a Finishing node, its completion; then destroy it and shut down.
 
@@ -147,7 +150,8 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
     A second signal calls on_repeated_signal(node) (the recorder stops waiting for its
     backlog). A Ticking node is ticked by this loop where it agrees. Invalid start-up
     parameters, a malformed parameters file or a refused bag path end the process with
-    status 2 and one log line; a Finishing node's exit_status is the process's.
+    status 2 and one log line; a Finishing node's exit_status is the process's. Fast DDS
+    reads `profile` (see nodes/fastdds.py) unless the user set a profiles file.
     """
     stop: list[int] = []
     node: Node | None = None
@@ -163,6 +167,7 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
     for sig in STOP_SIGNALS:
         signal.signal(sig, on_signal)
     parent = end_with_parent()
+    fastdds.use_profile(profile)  # before rclpy.init creates the participant
     status = 0
     try:
         try:

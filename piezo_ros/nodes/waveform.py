@@ -44,6 +44,10 @@ PARAMETERS = (
 )
 WAIT_MAX = 1000
 WAIT_LOG_S = 3.0  # how often a waiting waveform says so
+# A publisher counts a subscription as matched when it has discovered the reader; the reader
+# takes samples only once it has discovered the writer in turn, and a volatile reader never
+# gets what was sent before: the waveform plays once the count has held this long [s].
+MATCH_SETTLE_S = 0.2
 DONE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -78,6 +82,7 @@ class WaveformNode(Node):
         self._start_ns: int | None = None
         self._waiting_since: float | None = None  # steady clock [s], while waiting
         self._waiting_logged = 0.0
+        self._matched_at: float | None = None  # steady clock [s] the wanted count came at
         self.finished = Future()  # completed after the last cycle when exit_when_done is set
         self.exit_status = 0
         self._playing, self._finished = bool(values['autostart']), False
@@ -116,12 +121,24 @@ class WaveformNode(Node):
             return
         self._pub.publish(Float64(data=w.value(elapsed)))
 
+    @property
+    def ready(self) -> bool:
+        """Whether it would play now: wait_for_subscribers matched for MATCH_SETTLE_S."""
+        wanted = self.get_parameter('wait_for_subscribers').value
+        if self.matched_subscribers < max(wanted, 1):
+            self._matched_at = None
+            return wanted == 0
+        now = time.monotonic()
+        if self._matched_at is None:
+            self._matched_at = now
+        return wanted == 0 or now - self._matched_at >= MATCH_SETTLE_S
+
     def _subscribers_ready(self) -> bool:
         """Whether voltage has the subscriptions to wait for; says every few seconds that it
         waits, and for how long (on the steady clock: sim time may stand still)."""
         wanted = self.get_parameter('wait_for_subscribers').value
         matched = self.matched_subscribers
-        if matched >= wanted:
+        if self.ready:
             if self._waiting_since is not None:
                 waited = time.monotonic() - self._waiting_since
                 self.get_logger().info(f'{matched} subscriber(s) matched after {waited:.1f} s: '
@@ -129,6 +146,8 @@ class WaveformNode(Node):
                 self._waiting_since = None
             return True
         now = time.monotonic()
+        if matched >= wanted:
+            return False  # matched, settling
         if self._waiting_since is None:
             self._waiting_since = self._waiting_logged = now
             self.get_logger().info(f'waiting for {wanted} subscriber(s) of '

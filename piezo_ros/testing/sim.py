@@ -190,10 +190,14 @@ class Sim:
         return node
 
     def waveform(self, **parameters: Any) -> Node:
-        """A piezo_waveform node (it starts when its start service is called, or autostart)."""
+        """A piezo_waveform node (it starts when its start service is called, or autostart).
+
+        It plays without waiting for subscribers (wait_for_subscribers 0, unless given): the
+        lockstep has matched every publisher and subscription both ways before it steps."""
         from piezo_ros.nodes.waveform import WaveformNode
 
-        return self._make(WaveformNode, {'realtime': False, **parameters})
+        return self._make(WaveformNode, {'realtime': False, 'wait_for_subscribers': 0,
+                                         **parameters})
 
     def controller(self, **parameters: Any) -> Node:
         """A piezo_controller node."""
