@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import struct
@@ -407,13 +408,19 @@ def test_flood_10khz_for_5s_recorded_without_loss(tmp_path):
     assert data.values.tolist() == [float(i) for i in range(n)]
 
 
-def test_all_topics_follows_new_topics_and_stop_service_closes(tmp_path):
+@pytest.mark.realtime
+def test_all_topics_follows_new_topics_and_stop_service_closes(tmp_path, capfd):
+    """About real time: a topic that appears is followed within two discovery periods
+    (0.1 s) of the graph showing it, and the closing log says when."""
     bag = tmp_path / 'all'
     with graph() as g:
         rec = recorder(g, bag, all_topics=True)
         node = g.add(Node('late_pub', context=g.context))
         pub = node.create_publisher(Float64, 'appears_later', KEEP_ALL)
+        g.wait_for(lambda: rec.count_publishers('/appears_later') > 0, what='the graph')
+        shown = time.monotonic()
         g.wait_for(lambda: '/appears_later' in rec.recording, what='the new topic followed')
+        assert time.monotonic() - shown <= 0.2
         for i in range(10):
             pub.publish(Float64(data=float(i)))
         g.wait_for(lambda: rec.received['/appears_later'] == 10, what='10 messages')
@@ -423,6 +430,8 @@ def test_all_topics_follows_new_topics_and_stop_service_closes(tmp_path):
         assert response.success and rec.finished.done()
     assert read_topic(bag, 'appears_later').values.tolist() == [float(i) for i in range(10)]
     assert '/rosout' in counts_in_metadata(bag)
+    assert re.search(r'subscribed after the start: .*/appears_later at \d+\.\d\d s',
+                     capfd.readouterr().err)
 
 
 def test_duration_ends_the_recording(tmp_path):

@@ -7,7 +7,6 @@ later within a second (Fast DDS's own announcement period, 3 s, is what it gave 
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys

@@ -130,7 +130,11 @@ class RecorderNode(Node):
             'parameters': json.dumps(self._p)})
         self.create_service(Trigger, names.private(names.STOP), self._on_stop)
         self._pub_diag = diagnostics_publisher(self)
+        self._started_s = time.monotonic()
+        self._late: dict[str, float] = {}  # topic: seconds after the start it was subscribed
         self._discover()
+        self._discovered_once = True
+        # rclpy exposes no graph event: the local graph cache is read at this period
         self.create_timer(self._p['discovery_period_s'], self._discover)
         self.create_timer(0.1, self._check_writing)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -219,6 +223,9 @@ class RecorderNode(Node):
                 f'sent but never received, by the gaps in each publisher\'s sequence numbers: '
                 f'{never_came} (a KEEP_LAST publisher overwrote what the recorder had not '
                 'taken yet, or a best-effort one dropped it); the bag lacks them')
+        if self._late:
+            self.get_logger().info('subscribed after the start: ' + ', '.join(
+                f'{t} at {s:.2f} s' for t, s in sorted(self._late.items(), key=lambda i: i[1])))
         if self._uncounted:
             self.get_logger().info(f'losses not counted on {sorted(self._uncounted)} while it '
                                    'had several publishers: the message info names none')
@@ -291,6 +298,8 @@ class RecorderNode(Node):
         self._subs[topic] = self._reader(topic, msg_class, qos)
         if qos.reliability == ReliabilityPolicy.RELIABLE:
             self._reliable.add(topic)
+        if getattr(self, '_discovered_once', False):
+            self._late[topic] = time.monotonic() - self._started_s
         self.get_logger().info(f'recording {topic} ({msgtype})')
 
     def _reader(self, topic: str, msg_class, qos: QoSProfile):
