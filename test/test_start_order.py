@@ -51,8 +51,8 @@ def stop(proc: subprocess.Popen, timeout_s: float = 30.0) -> str:
 @pytest.mark.parametrize('order', [('stage', 'recorder', 'waveform'),
                                    ('waveform', 'stage', 'recorder'),
                                    ('recorder', 'waveform', 'stage')])
-def test_any_start_order_applies_and_records_the_waveform_from_its_first_sample(tmp_path,
-                                                                                  order):
+def test_any_start_order_applies_and_records_the_waveform_from_its_first_sample(
+        tmp_path, order):
     bag = tmp_path / 'bag'
     procs: dict[str, subprocess.Popen] = {}
     try:
