@@ -105,13 +105,15 @@ class WaveformNode(Node):
         return self._finished
 
     def _on_tick(self) -> None:
+        # the match's settling counts while the waveform idles too
+        settled = self._settled() if self._start_ns is None else True
         if not self._playing:
             return
         now = self.get_clock().now().nanoseconds
         if now == 0:
             return  # sim time without a /clock yet
         if self._start_ns is None:
-            if not self._subscribers_ready():
+            if not self._announce_wait(settled):
                 return
             self._start_ns = now
         elapsed = (now - self._start_ns) * 1e-9
@@ -124,6 +126,9 @@ class WaveformNode(Node):
     @property
     def ready(self) -> bool:
         """Whether it would play now: wait_for_subscribers matched for MATCH_SETTLE_S."""
+        return self._settled()
+
+    def _settled(self) -> bool:
         wanted = self.get_parameter('wait_for_subscribers').value
         if self.matched_subscribers < max(wanted, 1):
             self._matched_at = None
@@ -133,12 +138,12 @@ class WaveformNode(Node):
             self._matched_at = now
         return wanted == 0 or now - self._matched_at >= MATCH_SETTLE_S
 
-    def _subscribers_ready(self) -> bool:
-        """Whether voltage has the subscriptions to wait for; says every few seconds that it
-        waits, and for how long (on the steady clock: sim time may stand still)."""
+    def _announce_wait(self, settled: bool) -> bool:
+        """Returns settled; says every few seconds that it waits, and for how long (on the
+        steady clock: sim time may stand still)."""
         wanted = self.get_parameter('wait_for_subscribers').value
         matched = self.matched_subscribers
-        if self.ready:
+        if settled:
             if self._waiting_since is not None:
                 waited = time.monotonic() - self._waiting_since
                 self.get_logger().info(f'{matched} subscriber(s) matched after {waited:.1f} s: '
