@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bags import foxglove_unresolved
+from lockstep_bags import record as record_in_lockstep
 from mcap.reader import make_reader
 
 from piezo_ros.cli.experiment import ExperimentError, ExperimentRun
@@ -40,18 +41,33 @@ def add_topics_of(reader, out: BagWriter) -> None:
 
 @pytest.fixture(scope='module')
 def one_cycle_bag(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp('exp') / 'triangle_100V'
+    """One 100 V, 1 Hz triangle recorded in lockstep (see lockstep_bags)."""
+    return record_in_lockstep(
+        tmp_path_factory.mktemp('exp') / 'triangle_100V', {},
+        {'shape': 'triangle', 'amplitude': 100.0, 'frequency_hz': 1.0, 'cycles': 1})
+
+
+@pytest.mark.realtime
+def test_piezo_experiment_records_a_cycle_its_replay_equals(tmp_path):
+    """piezo_experiment as a user runs it, three processes over DDS in wall time: the bag
+    begins at rest and is the model's trajectory of its applied_commands to round-off."""
+    out = tmp_path / 'triangle_90V'
     proc = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.experiment', '--amplitude',
-                           '100', '--cycles', '1', '--out', str(out)], cwd=REPO,
+                           '90', '--cycles', '1', '--out', str(out)], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert f'recorded in {out}' in proc.stdout
-    return out
+    check_replay(out, 70e-6, 78e-6)
 
 
 def test_one_cycle_equals_the_replay_of_its_input_timeline(one_cycle_bag):
-    """Through three processes and DDS, the recording is the model's trajectory to round-off:
-    the replay of applied_commands at the joint_states stamps gives it back."""
+    check_replay(one_cycle_bag, 80e-6, 85e-6)
+
+
+def check_replay(bag: Path, low_m: float, high_m: float) -> None:
+    """The recording is the model's trajectory to round-off: the replay of applied_commands
+    at the joint_states stamps gives it back; the bag begins at rest before the drive."""
+    one_cycle_bag = bag
     e = load_experiment(one_cycle_bag)
     row = analyse(e)
     # the bag begins before the waveform: at rest, ahead of the first command
@@ -60,7 +76,7 @@ def test_one_cycle_equals_the_replay_of_its_input_timeline(one_cycle_bag):
     states = read_joint_states(one_cycle_bag, 'joint_states')
     assert states.stamps_ns[0] < first_command_ns and states.position[0, 0] == 0.0
     peak = row.offline.peak_displacement_m
-    assert 80e-6 < peak < 85e-6
+    assert low_m < peak < high_m
     assert np.max(np.abs(e.recorded.displacement - e.offline.displacement)) <= 1e-12 * peak
     for field in ('peak_displacement_m', 'residual_displacement_m', 'loop_width_m'):
         assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 1e-12 * peak

@@ -20,6 +20,7 @@ from piezo_ros.core.identify.fit import FitError, Record, fit, rms_percent
 from piezo_ros.core.identify.simulate import Events, Sampled, displacement
 from piezo_ros.core.model.runner import Applied
 from piezo_ros.core.model.stage import simulate
+from lockstep_bags import record
 from reference import reference_held, triangles_recorded
 
 REPO = Path(__file__).resolve().parents[1]
@@ -262,24 +263,14 @@ TWO_JOINTS = {'joint_names': ['x', 'y'], 'b': 5000.0, 'k': 2.8e5, 'd': [1.0e-6, 
               'alpha': [0.34, 0.42], 'beta': 0.04, 'gamma': [0.025, 0.01]}
 
 
-def experiment(out: Path, params: Path, *extra: str) -> None:
-    proc = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.experiment', '--params-file',
-                           str(params), '--out', str(out), *extra], cwd=REPO,
-                          capture_output=True, text=True, timeout=180)
-    assert proc.returncode == 0, proc.stderr
-
-
 @pytest.fixture(scope='module')
 def two_joint_bag(tmp_path_factory) -> tuple[Path, Path]:
-    """Steps (the identification preset) into a two-joint stage of non-default parameters."""
+    """Steps (the identification preset) into a two-joint stage of non-default parameters,
+    recorded in lockstep."""
     root = tmp_path_factory.mktemp('identify')
-    params = root / 'stage.yaml'
-    # joint names quoted: rcl reads a bare y as a boolean (YAML 1.1)
-    params.write_text('piezo_stage:\n  ros__parameters:\n' + ''.join(
-        f'    {k}: {v!r}\n' for k, v in TWO_JOINTS.items()))
-    experiment(root / 'steps', params, '--waveform-params',
-               str(REPO / 'config' / 'identify_steps.yaml'))
-    return root, root / 'steps'
+    steps = yaml.safe_load((REPO / 'config' / 'identify_steps.yaml').read_text())
+    return root, record(root / 'steps', TWO_JOINTS,
+                        steps['piezo_waveform']['ros__parameters'])
 
 
 def stage_params(joint: int) -> StageParams:
@@ -294,7 +285,8 @@ def round_trip(two_joint_bag) -> tuple[subprocess.CompletedProcess, Path, Path]:
     root, bag = two_joint_bag
     proc = identify(str(bag), '--out', str(root / 'fitted.yaml'))
     if proc.returncode == 0:
-        experiment(root / 'again', root / 'fitted.yaml', '--amplitude', '90', '--cycles', '1')
+        record(root / 'again', {}, {'shape': 'triangle', 'amplitude': 90.0, 'cycles': 1},
+               stage_file=root / 'fitted.yaml')
     return proc, root, root / 'again'
 
 

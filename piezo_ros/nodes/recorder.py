@@ -132,6 +132,7 @@ class RecorderNode(Node):
         self._pub_diag = diagnostics_publisher(self)
         self._started_s = time.monotonic()
         self._late: dict[str, float] = {}  # topic: seconds after the start it was subscribed
+        self._discovered_once = False
         self._discover()
         self._discovered_once = True
         # rclpy exposes no graph event: the local graph cache is read at this period
@@ -298,7 +299,7 @@ class RecorderNode(Node):
         self._subs[topic] = self._reader(topic, msg_class, qos)
         if qos.reliability == ReliabilityPolicy.RELIABLE:
             self._reliable.add(topic)
-        if getattr(self, '_discovered_once', False):
+        if self._discovered_once:
             self._late[topic] = time.monotonic() - self._started_s
         self.get_logger().info(f'recording {topic} ({msgtype})')
 
