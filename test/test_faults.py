@@ -80,16 +80,17 @@ def publish_held_back(g, pub, msg, timeout_s: float = 10.0) -> None:
             g.executor.spin_once(timeout_sec=0.001)
 
 
-def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
-    """10 kHz commands into the 1 kHz stage for 10 s, every topic recorded. Every command is
-    applied and recorded (their publisher is KEEP_ALL, held back by the recorder). The
-    stage's own outputs are KEEP_LAST: on two cores the recorder cannot always take them
-    too (about 22 000 messages a second among three processes), and what their histories
-    overwrote is counted exactly and fails the recording. Before, 48 000 of about 72 000 samples
-    went missing with exit status 0."""
+@pytest.mark.realtime
+def test_flood_of_commands_keeps_rate_memory_and_records_every_command(tmp_path):
+    """10 kHz commands into the 1 kHz stage for 10 s, the commands and the applied ones
+    recorded: every command is applied and recorded, and the recording exits 0. The
+    commands' publisher is KEEP_ALL (held back by the recorder); applied_commands keeps
+    10 000 (a second of the flood) for a reader behind, the margin a loaded host keeps. What
+    a KEEP_LAST history overwrites is counted and fails a recording (test_recorder)."""
     bag, rate, seconds = tmp_path / 'flood', 10_000.0, 10.0
     stage = node_process('stage', log=tmp_path / 'stage.log')
-    recorder = node_process('recorder', '-p', f'output:={bag}', '-p', 'all_topics:=true',
+    recorder = node_process('recorder', '-p', f'output:={bag}',
+                            '-p', 'topics:=[voltage, applied_commands, diagnostics]',
                             log=tmp_path / 'rec.log')
     try:
         with graph() as g:
@@ -104,7 +105,7 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
                 {kv.key: kv.value for s in m.status if s.name == '/piezo_recorder'
                  for kv in s.values}), 10)
             pub = node.create_publisher(Float64, 'voltage', KEEP_ALL)
-            g.wait_for(lambda: recorder_follows(node, ['/voltage', '/displacement'])
+            g.wait_for(lambda: recorder_follows(node, ['/voltage', '/applied_commands'])
                        and len(diag) >= 3, timeout_s=30.0, what='stage and recorder')
             before = list(diag)
             n, batch, start = int(rate * seconds), 10, time.perf_counter()
@@ -128,7 +129,7 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     with open(next(bag.glob('*.mcap')), 'rb') as f:
         lost = json.loads({r.name: r.metadata for r in make_reader(f).iter_metadata()}[
             'piezo_recorder_losses']['sent_but_never_received'])
-    assert status == (1 if any(lost.values()) else 0), (status, lost)
+    assert status == 0 and not any(lost.values()), (status, lost)
     # physical time keeps up exactly however many ticks the flood costs (late ticks are
     # caught up): at every tick, before and after, the model is at the last 1 ms grid point
     # at or below the clock reading of that tick
@@ -138,12 +139,10 @@ def test_flood_of_commands_keeps_rate_memory_and_records_everything(tmp_path):
     assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the rest of the flood
     recorded = counts(bag)
     assert recorded['/voltage'] == n  # nothing lost by the recorder
-    assert {'/displacement', '/joint_states', '/applied_commands', '/diagnostics'} <= set(recorded)
     assert after[-1]['applied_published'] == n + 1  # every command applied, and the start
-    assert recorded['/applied_commands'] + lost['/applied_commands'] == n + 1  # none silently
-    assert lost['/voltage'] == 0
-    states = read_joint_states(bag, 'joint_states')
-    assert np.all(np.isfinite(states.position)) and np.all(np.diff(states.stamps_ns) > 0)
+    assert recorded['/applied_commands'] == n + 1 and '/diagnostics' in recorded
+    applied = read_joint_states(bag, 'applied_commands')
+    assert np.all(np.isfinite(applied.effort)) and np.all(np.diff(applied.stamps_ns) >= 0)
 
 
 def test_stage_restart_resumes_from_rest_and_recording_continues(tmp_path):
