@@ -542,6 +542,7 @@ class SlowDisk(BagWriter):
         super().write(*args, **kwargs)
 
 
+@pytest.mark.realtime
 def test_a_kill_under_a_load_that_outruns_the_writer_loses_at_most_the_flush_interval(
         tmp_path):
     """A SIGKILL's view of the bag: the directory copied as it is, after 3 s of 8 kHz into a
@@ -570,8 +571,10 @@ def test_a_kill_under_a_load_that_outruns_the_writer_loses_at_most_the_flush_int
                                  tmp_path / 'recovered')['/numbers']
     assert counts_in_metadata(snapshot)['/numbers'] <= len(recovered)  # metadata is true
     assert [m.data for _, m in recovered] == [float(i) for i in range(len(recovered))]
-    if len(recovered) < len(sent):  # what was lost came in within the last flush interval
-        assert killed_ns - sent[len(recovered)] <= (0.5 + 0.1) * 1e9
+    # what is missing came in within the last flush interval (0.5 s; nothing missing: the
+    # first message not kept is none, as if sent at the kill)
+    first_missing_ns = sent[len(recovered)] if len(recovered) < len(sent) else killed_ns
+    assert killed_ns - first_missing_ns <= (0.5 + 0.1) * 1e9
     assert bag.waited_s > 0.3  # the producer was held back, the backlog did not grow
 
 
