@@ -6,7 +6,7 @@ package_name = 'piezo_ros'
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test', 'benchmarks']),
     package_data={'piezo_ros.nodes': ['*.xml']},
     data_files=[

@@ -4,7 +4,7 @@
 # reversals of changing depth trace the hysteresis. Record it, then fit it:
 #   piezo_experiment --waveform-params config/identify_steps.yaml --out runs/steps
 #   piezo_identify runs/steps --out runs/steps_params.yaml
-piezo_waveform:
+/**:
   ros__parameters:
     shape: steps
     levels: [0.0, 40.0, 80.0, 20.0, 100.0, 60.0, 90.0, 10.0, 70.0, 30.0, 50.0, 0.0]

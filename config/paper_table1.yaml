@@ -1,6 +1,6 @@
 # Stage parameters of the paper's Table 1 (SI units); use with
 #   ros2 run piezo_ros piezo_stage --ros-args --params-file config/paper_table1.yaml
-piezo_stage:
+/**:
   ros__parameters:
     rate_hz: 1000.0
     m: 2.17           # kg

@@ -1,6 +1,6 @@
 # The paper's triangular drive: 0 -> 100 V -> 0 at 1 Hz (Figs 3, 5, 7, 8); use with
 #   ros2 run piezo_ros piezo_waveform --ros-args --params-file config/triangle_100V_1Hz.yaml
-piezo_waveform:
+/**:
   ros__parameters:
     shape: triangle
     amplitude: 100.0     # V

@@ -197,7 +197,7 @@ def test_csv_command_with_other_columns_and_units(tmp_path, recorded_10khz):
         assert 'iteration 3, RMS residual' in proc.stderr
         outputs.append((tmp_path / run / 'p.yaml').read_text())
     assert outputs[0] == outputs[1]
-    values = yaml.safe_load(outputs[0])['piezo_stage']['ros__parameters']
+    values = yaml.safe_load(outputs[0])['/**']['ros__parameters']
     assert all(isinstance(v, float) for v in values.values())
     assert values['alpha'] == pytest.approx(p.alpha, rel=0.005)
     assert values['d'] == pytest.approx(p.d, rel=0.005)
@@ -270,7 +270,7 @@ def two_joint_bag(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp('identify')
     steps = yaml.safe_load((REPO / 'config' / 'identify_steps.yaml').read_text())
     return root, record(root / 'steps', TWO_JOINTS,
-                        steps['piezo_waveform']['ros__parameters'])
+                        steps['/**']['ros__parameters'])
 
 
 def stage_params(joint: int) -> StageParams:
@@ -297,8 +297,7 @@ def test_bag_round_trip_through_the_nodes(round_trip):
     proc, root, again = round_trip
     assert proc.returncode == 0, proc.stderr
     assert 'warning' not in proc.stderr
-    fitted = yaml.safe_load((root / 'fitted.yaml').read_text())['piezo_stage'][
-        'ros__parameters']
+    fitted = yaml.safe_load((root / 'fitted.yaml').read_text())['/**']['ros__parameters']
     assert fitted['joint_names'] == ['x', 'y']
     for j in range(2):
         want = stage_params(j)

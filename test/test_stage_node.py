@@ -250,6 +250,26 @@ def test_live_change_takes_effect_on_next_tick_and_keeps_state():
         assert probe.states.x()[-1] > 1.9 * settled
 
 
+@pytest.mark.parametrize('shipped', ['paper_table1.yaml', 'fitted'])
+def test_a_shipped_or_fitted_params_file_reaches_a_stage_in_any_namespace(tmp_path, shipped):
+    """config/ files and piezo_identify's output use the /** wildcard, as reusable ROS
+    parameter files do: keyed `piezo_stage:`, a stage started in /left kept its defaults
+    without a word."""
+    from piezo_ros.core.identify.report import params_yaml
+    if shipped == 'fitted':
+        class Fitted:
+            params = StageParams(alpha=0.2, k=2.5e5)
+        path = tmp_path / 'fitted.yaml'
+        path.write_text(params_yaml([Fitted()], None, ['a recording']))
+    else:
+        path = tmp_path / shipped
+        path.write_text((REPO / 'config' / shipped).read_text().replace('0.38', '0.2'))
+    with graph(['--ros-args', '-r', '__ns:=/left', '--params-file', str(path)]) as g:
+        stage = g.add(PiezoStageNode(context=g.context))
+        assert stage.get_namespace() == '/left'
+        assert stage.runner.stage.params[0].alpha == 0.2
+
+
 def test_params_file_is_loaded(tmp_path):
     """A file of non-default values, per-joint arrays included: ignoring it fails."""
     config = tmp_path / 'stage.yaml'

@@ -24,6 +24,7 @@ from piezo_ros.core import names
 from piezo_ros.core.analysis.experiment import TAIL_S
 from piezo_ros.core.model.params import (VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
                                          validate_rate)
+from piezo_ros.core.paramfile import node_parameters
 from piezo_ros.core.signals.waveforms import Waveform
 from piezo_ros.nodes.services import call_again_until
 from piezo_ros.nodes.waveform import DONE_QOS
@@ -272,10 +273,8 @@ def _check_within_limits(wave: Waveform, params_file: Path | None) -> None:
         import yaml
 
         try:
-            nodes = yaml.safe_load(params_file.read_text())
-            values = {}
-            for key in ('/**', names.STAGE_NODE, f'/{names.STAGE_NODE}'):  # as ROS reads it
-                values.update(nodes.get(key, {}).get('ros__parameters', {}))
+            values = node_parameters(yaml.safe_load(params_file.read_text()),
+                                     names.STAGE_NODE)
             low = max(np.atleast_1d(values.get('voltage_min', low)).astype(float))
             high = min(np.atleast_1d(values.get('voltage_max', high)).astype(float))
         except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError) as exc:
@@ -303,7 +302,9 @@ def _waveform_file(path: Path) -> Waveform:
     import yaml
 
     try:
-        values = yaml.safe_load(path.read_text())[names.WAVEFORM_NODE]['ros__parameters']
+        values = node_parameters(yaml.safe_load(path.read_text()), names.WAVEFORM_NODE)
+        if not values:
+            raise KeyError(f'no parameters for {names.WAVEFORM_NODE} or /**')
     except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
         raise ParameterError(f'--waveform-params {path}: not a piezo_waveform parameter '
                              f'file ({_one_line(exc)})') from None

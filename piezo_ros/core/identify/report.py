@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from piezo_ros.core import names
 from piezo_ros.core.identify.fit import FITTED, Fit, Record, predict, rms_percent
 from piezo_ros.core.model.params import PHYSICAL
+from piezo_ros.core.paramfile import WILDCARD
 
 UNITS = {'m': 'kg', 'b': 'N s/m', 'k': 'N/m', 'd': 'm/V', 'alpha': '', 'beta': '1/V',
          'gamma': '1/V', 'f_ext': 'N', 'b/k': 's'}
@@ -33,7 +33,7 @@ def params_yaml(fits: Sequence[Fit], joint_names: Sequence[str] | None,
     """A `--params-file` for piezo_stage: one value per parameter, or one per joint."""
     lines = [f'# fitted by piezo_identify from {", ".join(sources)}',
              '# use: ros2 run piezo_ros piezo_stage --ros-args --params-file <this file>',
-             f'{names.STAGE_NODE}:', '  ros__parameters:']
+             f'{WILDCARD}:', '  ros__parameters:']
     if joint_names:
         lines.append('    joint_names: [' + ', '.join(f"'{n}'" for n in joint_names) + ']')
     for name in PHYSICAL:
