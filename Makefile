@@ -30,6 +30,17 @@ $(DEPS_STAMP): requirements-ros.txt setup.py
 $(PKG_STAMP): $(DEPS_STAMP) $(SOURCES)
 	$(BIN)/pip install --quiet --no-deps --force-reinstall .
 	rm -rf build *.egg-info
+	@# where `ros2 run` and `ros2 launch` look: <prefix>/lib/<package>/<executable>
+	mkdir -p $(VENV)/lib/piezo_ros
+	for exe in $$($(BIN)/python -c "from importlib.metadata import entry_points; \
+		print(*(e.name for e in entry_points(group='console_scripts') \
+		if e.value.startswith('piezo_ros.')))"); do \
+		ln -sf ../../bin/$$exe $(VENV)/lib/piezo_ros/$$exe; done
+	@# one line for a shell: `source .venv/setup.bash` (the venv, and the venv as an ament prefix)
+	printf '%s\n' '. "$(VENV)/bin/activate"' \
+		'export AMENT_PREFIX_PATH="$(VENV)$${AMENT_PREFIX_PATH:+:$$AMENT_PREFIX_PATH}"' \
+		'export ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}' \
+		> $(VENV)/setup.bash
 	touch $@
 
 test: venv

@@ -23,6 +23,46 @@ def test_package_xml_is_valid_format_3():
     assert {'rclpy', 'std_msgs', 'std_srvs', 'rosgraph_msgs'} <= names
 
 
+def console_scripts() -> list[str]:
+    from importlib.metadata import entry_points
+    return sorted(e.name for e in entry_points(group='console_scripts')
+                  if e.value.startswith('piezo_ros.'))
+
+
+def test_ros2_run_finds_every_executable_of_the_venv(monkeypatch):
+    """`ros2 run piezo_ros X` in the venv (`source .venv/setup.bash`): ros2cli (ros2pkg's
+    get_executable_paths) takes the package's prefix from the ament index and lists the
+    executable files under <prefix>/lib/piezo_ros; the pip install puts them in bin/ only,
+    so `ros2 pkg executables piezo_ros` listed nothing."""
+    from ament_index_python.packages import get_package_prefix
+    monkeypatch.setenv('AMENT_PREFIX_PATH', sys.prefix)  # as .venv/setup.bash sets it
+    prefix = Path(get_package_prefix('piezo_ros'))
+    assert prefix == Path(sys.prefix)
+    lib = prefix / 'lib' / 'piezo_ros'
+    found = sorted(p.name for p in lib.iterdir() if p.is_file() and os.access(p, os.X_OK))
+    assert found == console_scripts() and 'piezo_stage' in found
+    setup = (prefix / 'setup.bash').read_text()
+    assert 'bin/activate' in setup and f'AMENT_PREFIX_PATH="{prefix}' in setup
+    proc = subprocess.run([str(lib / 'piezo_stage'), '--help'], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.startswith('usage: ros2 run piezo_ros '
+                                                           'piezo_stage'), proc.stderr
+
+
+@pytest.mark.parametrize('executable, parameter', [
+    ('piezo_stage', 'rate_hz'), ('piezo_waveform', 'wait_for_subscribers'),
+    ('piezo_recorder', 'flush_interval_s'), ('piezo_controller', 'kp')])
+def test_help_prints_usage_and_starts_nothing(executable, parameter):
+    """--help started a node (under SCHED_FIFO) instead of printing what it takes."""
+    proc = subprocess.run([str(Path(sys.prefix) / 'bin' / executable), '--help'],
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 0 and proc.stderr == '', proc.stderr
+    out = proc.stdout
+    assert out.startswith(f'usage: ros2 run piezo_ros {executable}')
+    assert 'parameters:' in out and f'\n  {parameter} (default ' in out
+    assert 'docs/nodes.md' in out and 'running under SCHED_FIFO' not in out + proc.stderr
+
+
 def test_colcon_build_installs_executables_config_and_marker(tmp_path):
     colcon = Path(sys.executable).with_name('colcon')
     ws = tmp_path / 'ws'

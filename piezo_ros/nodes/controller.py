@@ -19,6 +19,7 @@ from piezo_ros.core.model.params import (PHYSICAL, STROKE_MAX_M, VOLTAGE_MAX_V, 
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
                                     destroyed_if_refused, guard)
+from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.spin import run
 
 _D, _G = StageParams(), PidGains()
@@ -231,9 +232,21 @@ def _unfit(joints: list[str], values: np.ndarray, field: str) -> str:
     return ''
 
 
+def usage() -> str:
+    """`piezo_controller --help`."""
+    return params_usage(
+        names.CONTROLLER_NODE, 'A position controller for the stage: inverse hysteresis '
+        'feedforward and PID on joint_states, voltages out.', PARAMETERS,
+        [f'{names.JOINT_STATES} (sensor_msgs/JointState, in): the stage\'s feedback',
+         f'{names.JOINT_COMMANDS} (sensor_msgs/JointState, in): position targets [m] by name',
+         f'{names.POSITION} (std_msgs/Float64, in): target [m], every joint',
+         f'{names.VOLTAGE_COMMANDS} (std_msgs/Float64MultiArray, out): volts, one per joint',
+         f'{names.DIAGNOSTICS} (diagnostic_msgs/DiagnosticArray, out)'])
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_controller`."""
-    run(names.CONTROLLER_NODE, ControllerNode, args)
+    run(names.CONTROLLER_NODE, ControllerNode, args, usage=usage)
 
 
 if __name__ == '__main__':

@@ -130,3 +130,17 @@ def _string_for_a_double(node: Node, parameter: Parameter) -> str | None:
                                                         Parameter.Type.DOUBLE_ARRAY):
         return None
     return yaml_float_hint(parameter.name, parameter.value)
+
+
+def usage(executable: str, summary: str, specs: Iterable[tuple[str, Any, ParameterDescriptor]],
+          interfaces: Iterable[str]) -> str:
+    """What `ros2 run piezo_ros <executable> --help` prints: the parameters with their
+    defaults and descriptions, the topics and services, and where the reference is."""
+    lines = [f'usage: ros2 run piezo_ros {executable} [--ros-args -p NAME:=VALUE ... '
+             '--params-file FILE -r __ns:=/NAMESPACE]', '', summary, '', 'parameters:']
+    lines += [f'  {name} (default {default!r}): {descriptor.description}'
+              for name, default, descriptor in specs]
+    lines += ['', 'topics and services (relative: they follow the namespace):']
+    lines += [f'  {line}' for line in interfaces]
+    lines += ['', 'reference: docs/nodes.md in the piezo_ros sources', '']
+    return '\n'.join(lines)

@@ -30,6 +30,7 @@ from piezo_ros.nodes import fastdds
 from piezo_ros.nodes.diagnostics import ERROR, OK, diagnostics_publisher, publish_status
 from piezo_ros.nodes.intake import queued_with_info, wants_info, with_info
 from piezo_ros.nodes.params import declare, destroyed_if_refused
+from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.spin import run
 
 DEFAULT_TOPICS = [names.VOLTAGE, names.VOLTAGE_COMMANDS, names.JOINT_COMMANDS, names.JOINT_STATES,
@@ -426,13 +427,23 @@ class RecorderNode(Node):
         return response
 
 
+def usage() -> str:
+    """`piezo_recorder --help`."""
+    return params_usage(
+        names.RECORDER_NODE, 'Records topics into an MCAP bag that rosbag2, rosbags and '
+        'Foxglove read, counting what was sent and never received.', PARAMETERS,
+        ['the topics of `topics` (or every topic, all_topics:=true), raw, as published',
+         f'{names.DIAGNOSTICS} (diagnostic_msgs/DiagnosticArray, out): counts per topic',
+         f'~/{names.STOP} (std_srvs/Trigger): close the bag'])
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_recorder`."""
     # while the writing thread compresses and indexes a chunk, the executor thread waits for
     # the GIL up to the switch interval before it can stamp a message: 0.5 ms, not 5 ms
     sys.setswitchinterval(5e-4)
     run(names.RECORDER_NODE, RecorderNode, args, on_repeated_signal=RecorderNode.abandon,
-        profile=fastdds.RECORDER)
+        profile=fastdds.RECORDER, usage=usage)
 
 
 if __name__ == '__main__':

@@ -139,9 +139,19 @@ def _ending(pid: int) -> bool:
         return True
 
 
+HELP_FLAGS = ('-h', '--help')
+
+
+def wants_help(args: list[str] | None) -> bool:
+    """Whether the command line (before any --ros-args) asks for -h or --help."""
+    args = sys.argv[1:] if args is None else args
+    own = args[:args.index('--ros-args')] if '--ros-args' in args else args
+    return any(a in HELP_FLAGS for a in own)
+
+
 def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
         on_repeated_signal: Callable[[Node], None] | None = None,
-        profile: Path = fastdds.NODES) -> None:
+        profile: Path = fastdds.NODES, usage: Callable[[], str] | None = None) -> None:
     """Spin the node made by factory until SIGINT, SIGTERM, SIGHUP, SIGQUIT, an external
     shutdown or, for a Finishing node, its completion; then destroy it and shut down.
 
@@ -151,8 +161,12 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
     backlog). A Ticking node is ticked by this loop where it agrees. Invalid start-up
     parameters, a malformed parameters file or a refused bag path end the process with
     status 2 and one log line; a Finishing node's exit_status is the process's. Fast DDS
-    reads `profile` (see nodes/fastdds.py) unless the user set a profiles file.
+    reads `profile` (see nodes/fastdds.py) unless the user set a profiles file. With -h or
+    --help it prints usage() and exits 0, starting nothing.
     """
+    if usage is not None and wants_help(args):
+        print(usage())
+        return
     stop: list[int] = []
     node: Node | None = None
     parent: int | None = None

@@ -31,6 +31,7 @@ from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
                                     destroyed_if_refused, guard)
+from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
 from piezo_ros.nodes.spin import EXECUTORS, run
 
@@ -443,9 +444,27 @@ def _period_ns(rate_hz: float) -> int:
     return round(1e9 / rate_hz)
 
 
+def usage() -> str:
+    """`piezo_stage --help`."""
+    return params_usage(
+        names.STAGE_NODE, 'The simulated piezo stage (Bouc-Wen, exact at any step): voltages '
+        'in, one stamped joint_states message out per tick.',
+        READ_ONLY + (REALTIME,) + PARAMETERS + SERVO,
+        [f'{names.VOLTAGE} (std_msgs/Float64, in): volts for every joint',
+         f'{names.VOLTAGE_COMMANDS} (std_msgs/Float64MultiArray, in): volts, one per joint',
+         f'{names.JOINT_COMMANDS} (sensor_msgs/JointState, in): effort = volts by name; '
+         'servo: position targets [m]',
+         f'{names.POSITION} (std_msgs/Float64, in, servo:=true): target [m], every joint',
+         f'{names.JOINT_STATES} (sensor_msgs/JointState, out): x [m], v [m/s], effort [V]',
+         f'{names.APPLIED_COMMANDS} (sensor_msgs/JointState, out): each applied command',
+         f'{names.DISPLACEMENT} (std_msgs/Float64, out): the first joint\'s x [m]',
+         f'{names.DIAGNOSTICS} (diagnostic_msgs/DiagnosticArray, out): counts, once a second',
+         f'~/{names.RESET} (std_srvs/Trigger): back to rest'])
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_stage`."""
-    run(names.STAGE_NODE, PiezoStageNode, args)
+    run(names.STAGE_NODE, PiezoStageNode, args, usage=usage)
 
 
 if __name__ == '__main__':

@@ -19,6 +19,7 @@ from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, ParameterErro
 from piezo_ros.core.signals.waveforms import SHAPES, Waveform
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
                                     destroyed_if_refused, guard)
+from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME
 from piezo_ros.nodes.spin import run
 
@@ -195,9 +196,20 @@ class WaveformNode(Node):
             self._timer = self.create_timer(1.0 / rate_hz, self._on_tick)
 
 
+def usage() -> str:
+    """`piezo_waveform --help`."""
+    return params_usage(
+        names.WAVEFORM_NODE, 'Plays a drive voltage (triangle, sine, square, chirp, steps) '
+        'computed from elapsed clock time.', PARAMETERS + (REALTIME,),
+        [f'{names.VOLTAGE} (std_msgs/Float64, out): the drive [V]',
+         f'{names.WAVEFORM_DONE} (std_msgs/Bool, out, latched): true after the last cycle',
+         f'~/{names.START} (std_srvs/Trigger): play from t = 0',
+         f'~/{names.STOP} (std_srvs/Trigger): stop playing'])
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_waveform`."""
-    run(names.WAVEFORM_NODE, WaveformNode, args)
+    run(names.WAVEFORM_NODE, WaveformNode, args, usage=usage)
 
 
 if __name__ == '__main__':
