@@ -63,6 +63,25 @@ def test_help_prints_usage_and_starts_nothing(executable, parameter):
     assert 'docs/nodes.md' in out and 'running under SCHED_FIFO' not in out + proc.stderr
 
 
+# keys of ros/rosdistro's rosdep/python.yaml that package.xml uses (read at rosdistro
+# commit 8468e88 of 2026-08-22); a ROS package's name (rclpy, std_msgs, ...) resolves from the
+# distribution itself
+ROSDEP_KEYS = frozenset({'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
+                         'mcap-ros2-support', 'python3-pytest', 'python3-hypothesis',
+                         'python3-flake8', 'python3-rosbags-pip'})
+ROS_PACKAGES = frozenset({'rclpy', 'std_msgs', 'sensor_msgs', 'std_srvs', 'rcl_interfaces',
+                          'builtin_interfaces', 'rosgraph_msgs', 'diagnostic_msgs',
+                          'ament_index_python', 'launch', 'launch_ros'})
+
+
+def test_every_dependency_is_a_rosdep_key_that_exists():
+    """`rosdep install` failed on keys rosdistro has not (python3-mcap-pip, python3-lz4)."""
+    package = parse_package(REPO / 'package.xml')
+    used = {d.name for d in package.build_depends + package.exec_depends
+            + package.test_depends}
+    assert used - ROS_PACKAGES <= ROSDEP_KEYS, used - ROS_PACKAGES - ROSDEP_KEYS
+
+
 def test_colcon_build_installs_executables_config_and_marker(tmp_path):
     colcon = Path(sys.executable).with_name('colcon')
     ws = tmp_path / 'ws'
