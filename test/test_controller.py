@@ -186,6 +186,7 @@ def test_bad_gains_or_compensator_exit_with_a_reason():
         assert proc.returncode == 2 and reason in proc.stderr, proc.stderr
 
 
+@pytest.mark.realtime
 def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
     """`cli/reference.py`, the reference of the closed-loop rows through the nodes: once a
     subscriber has acknowledged the start's value and it is told to, it names its start,
