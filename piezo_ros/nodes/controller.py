@@ -150,8 +150,7 @@ class ControllerNode(Node):
         if engaging:
             # after an outage the loop takes over again from the applied voltages, as at
             # its first sample: integrated over the gap at the error it ends with, the
-            # integrator jumps by ki e gap (200 ms at a 10 um error: a command of 150 V, the
-            # limit, where the voltage was 20 V)
+            # integrator would jump by ki e gap, to the voltage limit after a long gap
             self.feedback_gaps += 1
             self._servo.engage(effort, x)
             return

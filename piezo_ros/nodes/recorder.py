@@ -440,7 +440,7 @@ def usage() -> str:
 def main(args: list[str] | None = None) -> None:
     """Entry point of `piezo_recorder`."""
     # while the writing thread compresses and indexes a chunk, the executor thread waits for
-    # the GIL up to the switch interval before it can stamp a message: 0.5 ms, not 5 ms
+    # the GIL up to the switch interval before it can stamp a message: a tenth of the default
     sys.setswitchinterval(5e-4)
     run(names.RECORDER_NODE, RecorderNode, args, on_repeated_signal=RecorderNode.abandon,
         profile=fastdds.RECORDER, usage=usage)

@@ -93,9 +93,8 @@ READ_ONLY = (
 COMMAND_DEPTH = 1000
 # the per-tick outputs keep up to a tenth of a second at 1 kHz for a reliable reader that
 # falls behind (a recorder waiting for its disk), within about 8 MiB; rclpy's usual 10 is
-# 10 ms. Deeper costs ticks: with 1000 and a reliable reader of `displacement` in another
-# process, the stage was late on 11-12 ticks in 10 s, against 0-1 with 10 or 100. What a
-# reader misses beyond it, the recorder counts (nodes/recorder.py).
+# 10 ms. Deeper costs ticks (a reliable writer's history is worked on each publish; see
+# docs/benchmarks.md). What a reader misses beyond it, the recorder counts.
 STATE_HISTORY_BYTES, STATE_DEPTH_MAX = 8 << 20, 100
 
 
@@ -275,7 +274,7 @@ class PiezoStageNode(Node):
             self._pub_states.publish(self._encoder.encode(self._runner.t_ns, stage.x, stage.v,
                                                           stage.u))
         for pub, field in self._scalar_pubs:
-            if pub.get_subscription_count():  # volatile: unheard, it is gone (2 us vs 10)
+            if pub.get_subscription_count():  # volatile: unheard, it is gone; asking is cheaper
                 pub.publish(Float64(data=float(getattr(stage, field)[0])))
 
     def _publish_applied(self) -> None:

@@ -88,7 +88,7 @@ class InverseHysteresis:
                 the bracket is guaranteed and bisection converges).
         """
         y = self._per_joint(y)
-        if self._one is not None:  # one joint: the same steps on floats, 10x faster
+        if self._one is not None:  # one joint: the same steps on floats, cheaper
             return np.array([self.solve_one(float(y[0]))])
         gap = y - (self._d * self.u - self.z)  # g(u_prev) = -gap; g increases with slope s
         # the root lies between u + gap / d and u + gap / s_min (same side as gap)

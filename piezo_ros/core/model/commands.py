@@ -94,7 +94,7 @@ class CommandFilter:
         return self._limit(u, joints)
 
     def _limit(self, u: np.ndarray, joints: np.ndarray | None) -> Filtered:
-        if not np.isfinite(u).all():  # methods, not np.all and np.array_equal: 3x faster
+        if not np.isfinite(u).all():  # methods, not np.all and np.array_equal: cheaper
             bad = [self.joint_names[i if joints is None else joints[i]]
                    for i in np.flatnonzero(~np.isfinite(u))]
             return self._reject('non_finite', f'non-finite voltage for joint(s) {bad}')

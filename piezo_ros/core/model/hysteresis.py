@@ -115,7 +115,7 @@ class BoucWen:
                           and np.isfinite(self._y_inf_towards).all()
                           and np.isfinite(self._y_inf_away).all())
         self._minus_c_away, self._minus_c_towards = -self._c_away, -self._c_towards
-        self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: 2x faster than of 1.0
+        self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: cheaper than of 1.0
         self._beta, self._gamma = beta, gamma
         self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
         self._one_fast = tuple(float(a.flat[0]) for a in (
@@ -129,7 +129,7 @@ class BoucWen:
 
     def update(self, state: np.ndarray, du: np.ndarray) -> np.ndarray:
         if type(du) is type(state) is np.ndarray and du.shape == state.shape == (1,):
-            return np.array([self.update_one(state.item(), du.item())])  # floats: 7x faster
+            return np.array([self.update_one(state.item(), du.item())])  # floats: cheaper
         state, du = np.asarray(state, float), np.asarray(du, float)
         if self._fast:
             return self._update_fast(state, du)
@@ -176,7 +176,7 @@ class BoucWen:
             if moving_towards < towards.size:
                 crossed &= towards
             if np.count_nonzero(crossed):  # on from z = 0 at the other rate, after the travel
-                i = np.flatnonzero(crossed)  # indexing raveled views: 5x faster than .flat
+                i = np.flatnonzero(crossed)  # indexing raveled views: cheaper than .flat
                 ct, ca, y_inf_t, y_inf_a, w = (_spread(a, y.shape).ravel()[i] for a in (
                     self._c_towards, self._c_away, self._y_inf_towards, self._y_inf_away, du))
                 w_cross = np.log1p(-y.ravel()[i] / y_inf_t) / ct

@@ -214,8 +214,8 @@ class StageRunner:
                 self._control()
         whole = (t_ns - self._t_ns) // period
         if whole > SERVO_CATCH_UP_STEPS and self.servo is not None:
-            # stepping the servo through it would hold the node for whole * 50 us (a year
-            # ahead: 18 days): its last voltages held over the jump (exact), then it takes
+            # stepping the servo through it would hold the node for as many servo steps (a
+            # year ahead: days): its last voltages held over the jump (exact), then it takes
             # over anew from where the stage is, without a kick
             self.servo_jumps += 1
             self.stage.advance(whole)

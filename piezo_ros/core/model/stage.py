@@ -98,7 +98,7 @@ class PiezoStage:
 
     def set_state(self, state: StageState) -> None:
         """Replace the state (for example to restore a checkpoint)."""
-        rows = np.empty((5, self.joints))  # filled row by row: 8x faster than broadcast_to
+        rows = np.empty((5, self.joints))  # filled row by row: cheaper than broadcast_to
         for row, f in zip((0, 1, 3, 4), 'xvzu'):
             rows[row] = getattr(state, f)
         self._set_xv(rows[:3])
@@ -123,7 +123,7 @@ class PiezoStage:
             if hasattr(self, '_params') and len(joints) != self.joints:
                 raise ParameterError(f'{len(joints)} joint(s) given for a stage of {self.joints}')
             self._params = joints
-            m, b, k, d, f, alpha, beta, gamma = np.array(  # one pass: 10000 joints in 4 ms
+            m, b, k, d, f, alpha, beta, gamma = np.array(  # one pass over the joints
                 [(p.m, p.b, p.k, p.d, p.f_ext, p.alpha, p.beta, p.gamma) for p in joints]).T
             self._kd, self._k, self._f = k * d, k, f
             self._has_f = bool(self._f.any())
@@ -147,14 +147,14 @@ class PiezoStage:
         """
         if self._one:
             value = _one_value(u)
-            if value is not None:  # one joint: the closed form on floats, in place, 3x faster
+            if value is not None:  # one joint: the closed form on floats, in place (cheaper)
                 self._apply_one(finite(value, 'voltages'))
                 return
         u = np.array(u, float, ndmin=1)  # a copy: the caller's array stays the caller's
-        if u.shape != self.u.shape:  # one for all (np.full: broadcast_to costs 3 us here)
+        if u.shape != self.u.shape:  # one for all (np.full: cheaper than broadcast_to)
             u = np.full(self.u.shape, u[0]) if u.shape == (1,) else \
                 np.broadcast_to(u, self.u.shape).copy()
-        if not math.isfinite(np.dot(u, self._scaled)):  # 2x faster than isfinite().all()
+        if not math.isfinite(np.dot(u, self._scaled)):  # cheaper than isfinite().all()
             bad = np.flatnonzero(~np.isfinite(u))
             raise ParameterError(f'voltages must be finite: {u[bad[0]]} at index {bad[0]} '
                                  f'({bad.size} such)')
@@ -201,7 +201,7 @@ class PiezoStage:
         self.v[0] = p10 * x + p11 * v + g1 * f
 
     def _advance(self, c: Zoh) -> None:
-        if self._one:  # one joint: plain floats, 5x faster than numpy on 1-element arrays
+        if self._one:  # one joint: plain floats, cheaper than numpy on 1-element arrays
             self._advance_one(c, self.u.item(), self._hysteresis.output(self.z).item())
             return
         s, after = self._s, np.empty(self._s.shape)  # after[2]: room for k z, then the next f
@@ -211,7 +211,7 @@ class PiezoStage:
             f += self._f
         if isinstance(c.p00, float):  # shared: [x, v] = [Phi | Gamma] [x, v, f]
             np.dot(self._step_matrix if c is self._zoh else _step_matrix(c), s,
-                   out=after[:2])  # dot: 2x faster than matmul here
+                   out=after[:2])  # dot: cheaper than matmul here
         else:  # coefficients per joint
             np.add(c.p00 * self.x + c.p01 * self.v, c.g0 * f, out=after[0])
             np.add(c.p10 * self.x + c.p11 * self.v, c.g1 * f, out=after[1])

@@ -8,7 +8,7 @@ import numpy as np
 
 from piezo_ros.core.model.discretize import Zoh
 
-TRANSPOSE_ROWS = 64  # samples moved at once into joint-major: 3x faster than one strided copy
+TRANSPOSE_ROWS = 64  # samples moved at once into joint-major: cheaper than one strided copy
 BLOCK = 32  # samples of a joint advanced by one matrix product
 CHUNK = 1 << 17  # samples (of whole joints) worked on at once, to stay in cache
 
