@@ -33,8 +33,8 @@ EXECUTORS = ('events', 'single')
 def make_executor(node: Node) -> Executor:
     """The executor named by the node's `executor` parameter, if it has one; else events.
 
-    rclpy's EventsExecutor needs about 60 % of the CPU of the SingleThreadedExecutor per
-    timer tick and holds 2-5 kHz where the other falls behind (see benchmarks/).
+    rclpy's EventsExecutor needs less CPU per timer tick than the SingleThreadedExecutor
+    and holds rates where the other falls behind (docs/benchmarks.md).
     """
     kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'events'
     return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
@@ -87,11 +87,11 @@ class Ticking(Protocol):
 def _final_sleep_s(period_s: float, executor: Executor) -> float:
     """The last stretch before a tick that the loop sleeps instead of waiting in the executor.
 
-    On this machine, at 1 kHz under SCHED_FIFO, a tick reached through the EventsExecutor's
-    spin_once comes 180 us late at p99, 75-115 us with its last 100 us slept; through the
-    SingleThreadedExecutor (a wait set built in Python each time) 210 us with 100 us slept,
-    115 us with 300 us. The executor keeps the rest of the period for callbacks (at least
-    nine tenths, seven tenths for the SingleThreadedExecutor).
+    A tick reached through the executor's spin_once comes later than one slept for, the
+    more so through the SingleThreadedExecutor (a wait set built in Python each time), so
+    the last stretch is slept: 100 us (300 us for the SingleThreadedExecutor), at most a
+    tenth (three tenths) of the period. The executor keeps the rest of the period for
+    callbacks.
     """
     if isinstance(executor, SingleThreadedExecutor):
         return min(3e-4, 0.3 * period_s)

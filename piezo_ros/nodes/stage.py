@@ -224,8 +224,8 @@ class PiezoStageNode(Node):
         timer; refused under sim time, where the timer follows /clock.
 
         rclpy's EventsExecutor runs timers in a thread of its own that hands each expiry to
-        the executor thread: 51 us of CPU per tick on this machine, 97 us under SCHED_FIFO,
-        where waiting in spin_once for the next step costs 40 us and a bare sleep loop 30 us.
+        the executor thread, which costs more CPU per tick than waiting in spin_once for the
+        next step (docs/benchmarks.md).
         """
         if self.get_parameter('use_sim_time').value:
             return False
