@@ -8,6 +8,7 @@ from __future__ import annotations
 import ast
 import importlib
 import importlib.util
+import subprocess
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -83,21 +84,63 @@ def test_the_launch_files_and_their_default_params_file_are_installed():
     assert table1['/**']['ros__parameters']['alpha'] == 0.38
 
 
-@pytest.mark.skipif(importlib.util.find_spec('launch_ros') is None,
-                    reason='launch_ros is not installed (it is not on PyPI; a ROS install '
-                           'has it)')
+NO_LAUNCH_ROS = pytest.mark.skipif(
+    importlib.util.find_spec('launch_ros') is None,
+    reason='launch_ros is not installed (it is not on PyPI; a ROS install has it)')
+# `ros2 launch FILE ARGS...` in a process of its own (signals in its main thread)
+RUN = """
+import sys
+from launch import LaunchService
+from launch.actions import IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+service = LaunchService()
+service.include_launch_description(IncludeLaunchDescription(
+    PythonLaunchDescriptionSource(sys.argv[1]),
+    launch_arguments=[a.split(':=', 1) for a in sys.argv[2:]]))
+sys.exit(service.run())
+"""
+
+
+def launch(path: Path, *arguments: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-c', RUN, str(path), *arguments],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@NO_LAUNCH_ROS
 def test_the_paper_experiment_runs_under_ros2_launch_and_closes_its_bag(tmp_path):
-    """As `ros2 launch piezo_ros paper_experiment.launch.py amplitude:=80.0 cycles:=1`."""
-    from launch import LaunchService
-    from launch.actions import IncludeLaunchDescription
-    from launch.launch_description_sources import PythonLaunchDescriptionSource
+    """As `ros2 launch piezo_ros paper_experiment.launch.py amplitude:=80.0 cycles:=1`: it
+    ends by itself when the waveform is done, with the bag closed."""
     bag = tmp_path / 'bag'
-    service = LaunchService()
-    service.include_launch_description(IncludeLaunchDescription(
-        PythonLaunchDescriptionSource(str(REPO / 'launch' / 'paper_experiment.launch.py')),
-        launch_arguments={'amplitude': '80.0', 'cycles': '1', 'output': str(bag)}.items()))
-    assert service.run() == 0
+    proc = launch(REPO / 'launch' / 'paper_experiment.launch.py', 'amplitude:=80.0',
+                  'cycles:=1', f'output:={bag}')
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, out[-2000:]
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in meta['topics_with_message_count']}
     assert counts['/voltage'] > 900 and counts['/joint_states'] > 900
+
+
+@NO_LAUNCH_ROS
+@pytest.mark.parametrize('name, arguments, joints', [
+    ('stage.launch.py', ['rate_hz:=500.0'], ['piezo']),
+    ('xyz_stage.launch.py', [], ['x', 'y', 'z']),
+    ('closed_loop.launch.py', [], ['piezo'])])
+def test_a_stage_launch_file_brings_up_the_stage_until_interrupted(name, arguments, joints):
+    import signal
+
+    from sensor_msgs.msg import JointState
+    proc = launch(REPO / 'launch' / name, *arguments)
+    try:
+        with graph() as g:
+            node = g.add(importlib.import_module('rclpy.node').Node('launch_probe',
+                                                                    context=g.context))
+            heard: list[list[str]] = []
+            node.create_subscription(JointState, 'joint_states',
+                                     lambda m: heard.append(list(m.name)), 10)
+            g.wait_for(lambda: bool(heard), timeout_s=30.0, what=f'{name}: joint_states')
+            assert heard[-1] == joints
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out[-2000:]

@@ -49,6 +49,16 @@ def test_ros2_run_finds_every_executable_of_the_venv(monkeypatch):
                                                            'piezo_stage'), proc.stderr
 
 
+@pytest.mark.skipif(shutil.which('ros2') is None,
+                    reason='the ROS 2 command line (ros2cli) is not installed; not on PyPI')
+def test_ros2_pkg_executables_lists_them():
+    proc = subprocess.run(['ros2', 'pkg', 'executables', 'piezo_ros'], capture_output=True,
+                          text=True, timeout=60,
+                          env=os.environ | {'AMENT_PREFIX_PATH': sys.prefix})
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(line.split()[1] for line in proc.stdout.splitlines()) == console_scripts()
+
+
 @pytest.mark.parametrize('executable, parameter', [
     ('piezo_stage', 'rate_hz'), ('piezo_waveform', 'wait_for_subscribers'),
     ('piezo_recorder', 'flush_interval_s'), ('piezo_controller', 'kp')])
