@@ -10,7 +10,7 @@
           <discovery_config>
             <leaseAnnouncement>
               <sec>0</sec>
-              <nanosec>200000000</nanosec>
+              <nanosec>100000000</nanosec>
             </leaseAnnouncement>
           </discovery_config>
         </builtin>
