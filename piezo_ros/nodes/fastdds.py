@@ -1,6 +1,6 @@
 """The Fast DDS profiles of the node executables, unless the user gives one of their own.
 
-Every participant announces itself every 0.2 s (Fast DDS's default is 3 s): a participant
+Every participant announces itself every 0.1 s (Fast DDS's default is 3 s): a participant
 that joins later, a `ros2 topic pub` or a user's controller, sends its first announcements
 at once, and where the host loses or races them it is discovered only at one of the others'
 next announcements or at its own, 3 s later; meanwhile what it publishes reaches nobody.

@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- The node executables' participant: announced every 0.2 s, so that a participant that
+<!-- The node executables' participant: announced every 0.1 s, so that a participant that
      joins later is discovered within that even where its own first announcements were
      missed (Fast DDS's default period is 3 s). See fastdds.py. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- piezo_recorder's participant, announced every 0.2 s as every node's (fastdds_nodes.xml),
+<!-- piezo_recorder's participant, announced every 0.1 s as every node's (fastdds_nodes.xml),
      and its readers: at most 1000 messages wait in DDS per topic (Fast DDS's default is
      5000), so what a kill can lose beyond the flush interval stays small. A reliable reader
      that is full holds its publishers back; nothing is dropped. -->
