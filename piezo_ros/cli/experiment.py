@@ -102,8 +102,9 @@ class ExperimentRun:
                 values = {v.key: v.value for v in status.values}
                 if status.name == f'/{names.RECORDER_NODE}':
                     recorder.update(values)
-                    recorded.update(k.removesuffix(' received') for k, v in values.items()
-                                    if k.endswith(' received') and v != '0')
+                    recorded.update(k.removesuffix(names.RECEIVED_SUFFIX)
+                                    for k, v in values.items()
+                                    if k.endswith(names.RECEIVED_SUFFIX) and v != '0')
                 elif status.name == f'/{names.STAGE_NODE}':
                     stage.append(values)
 
@@ -142,14 +143,14 @@ class ExperimentRun:
         bag then would lose them (a bag once kept 1001 of about 2400 applied commands)."""
         seen = len(stage)
         self._wait(lambda: len(stage) > seen, 'the stage\'s diagnostics after the tail')
-        want = {node.resolve_topic_name(names.JOINT_STATES): int(stage[-1]['samples']),
+        want = {node.resolve_topic_name(names.JOINT_STATES): int(stage[-1][names.SAMPLES]),
                 node.resolve_topic_name(names.APPLIED_COMMANDS):
-                    int(stage[-1]['applied_published'])}
+                    int(stage[-1][names.APPLIED_PUBLISHED])}
 
         def behind() -> dict[str, str]:
-            return {t: f'{recorder.get(f"{t} last sequence number", "none")} of {n}'
+            return {t: f'{recorder.get(names.last_sequence_key(t), "none")} of {n}'
                     for t, n in want.items()
-                    if int(recorder.get(f'{t} last sequence number', 0)) < n}
+                    if int(recorder.get(names.last_sequence_key(t), 0)) < n}
         try:
             self._wait(lambda: not behind(), 'the recorder to take what the stage published',
                        self.recorded_timeout_s)

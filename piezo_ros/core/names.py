@@ -39,3 +39,20 @@ def private(service: str) -> str:
 def service_of(node: str, service: str) -> str:
     """The relative name a client calls `service` of the node named `node` by."""
     return f'{node}/{service}'
+
+
+# diagnostics keys other tools read (piezo_experiment waits on them): defined once here
+SAMPLES = 'samples'                      # stage: joint_states samples published
+APPLIED_PUBLISHED = 'applied_published'  # stage: applied_commands messages published
+RECEIVED_SUFFIX = ' received'            # recorder: '<topic> received', messages taken
+LAST_SEQUENCE_SUFFIX = ' last sequence number'  # recorder: '<topic> ...', of its writer
+
+
+def received_key(topic: str) -> str:
+    """The recorder's diagnostics key of the messages it took on topic."""
+    return topic + RECEIVED_SUFFIX
+
+
+def last_sequence_key(topic: str) -> str:
+    """The recorder's diagnostics key of the last sequence number it took on topic."""
+    return topic + LAST_SEQUENCE_SUFFIX

@@ -375,11 +375,11 @@ class RecorderNode(Node):
         error, written = self._writer.error, self._writer.written
         values = {'queued_operations': self._writer.backlog,
                   'receiving_waited_s': round(self._writer.waited_s, 3),
-                  **{f'{t} received': n for t, n in sorted(self._received.items())},
+                  **{names.received_key(t): n for t, n in sorted(self._received.items())},
                   **{f'{t} written': written.get(t, 0) for t in sorted(self._received)},
                   **{f'{t} heard twice': n for t, n in sorted(self.mixed.items())},
                   **{f'{t} lost': n for t, n in sorted(self.lost.items())},
-                  **{f'{t} last sequence number': g.last for t, g in sorted(self._gaps.items())
+                  **{names.last_sequence_key(t): g.last for t, g in sorted(self._gaps.items())
                      if g is not None and g.last is not None}}
         closed = self.finished.done()
         publish_status(self, self._pub_diag, ERROR if error is not None else OK,

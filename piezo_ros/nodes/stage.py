@@ -421,8 +421,8 @@ class PiezoStageNode(Node):
     def _publish_diagnostics(self) -> None:
         r, f = self._runner, self._filter
         u = r.stage.u
-        values = {'joints': len(self._joints), 'ticks': self._ticks, 'samples': self._samples,
-                  'applied_published': self._applied_published,
+        values = {'joints': len(self._joints), 'ticks': self._ticks,
+                  names.SAMPLES: self._samples, names.APPLIED_PUBLISHED: self._applied_published,
                   'late_ticks': self._late_ticks, 'rejected_commands': f.rejected,
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},

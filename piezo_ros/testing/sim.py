@@ -183,7 +183,7 @@ class Sim:
         """A piezo_stage node; the first one sets the lockstep's period to its 1 / rate_hz."""
         from piezo_ros.nodes.stage import PiezoStageNode
 
-        node = self._make(PiezoStageNode, {'realtime': False, **parameters})
+        node = self._make(PiezoStageNode, parameters)
         if self._period_ns is None:
             rate = node.get_parameter('rate_hz').value
             self._period_ns = _to_ns(1.0 / rate, 'period')
@@ -196,8 +196,7 @@ class Sim:
         lockstep has matched every publisher and subscription both ways before it steps."""
         from piezo_ros.nodes.waveform import WaveformNode
 
-        return self._make(WaveformNode, {'realtime': False, 'wait_for_subscribers': 0,
-                                         **parameters})
+        return self._make(WaveformNode, {'wait_for_subscribers': 0, **parameters})
 
     def controller(self, **parameters: Any) -> Node:
         """A piezo_controller node."""
