@@ -219,48 +219,67 @@ def test_report_of_a_killed_bag_says_to_recover_it(one_cycle_bag, tmp_path):
         <= 1e-12 * peak
 
 
-def test_the_kernels_repeats_of_the_parent_death_signal_are_taken_once():
-    """When a parent with threads dies, the kernel hands its children from thread to thread
-    and sends each handover's parent-death signal (one or two SIGTERMs here): counted as a
-    second request, the recorder gave up its backlog and its bag needed recovering (a CI
-    run). A second signal while the parent lives is a second request."""
-    import os
+def test_the_parent_s_death_is_one_request_to_stop_and_never_a_second():
+    """The kernel sends the parent-death signal again as each of the parent's threads ends,
+    and after a tool's own orderly stop of its nodes: taken as a second request, the
+    recorder gave up its backlog and left a bag without its footer. A user's second signal
+    is a second request."""
     import signal
 
-    from piezo_ros.nodes.spin import repeated_parent_death
-    gone = os.getppid() + 1 if os.getppid() + 1 != os.getpid() else os.getppid() + 2
-    assert not repeated_parent_death([], gone)  # the first is taken
-    assert repeated_parent_death([signal.SIGTERM], gone)
-    assert not repeated_parent_death([signal.SIGTERM], os.getppid())  # the parent lives
-    assert not repeated_parent_death([signal.SIGTERM], None)  # not started by a tool
+    from piezo_ros.nodes.spin import PARENT_DEATH_SIGNAL, StopRequests
+    repeats: list[bool] = []
+    killed = StopRequests(lambda: repeats.append(True))
+    for _ in range(3):  # one for each thread of the parent
+        killed.on_parent_death(PARENT_DEATH_SIGNAL)
+    assert killed.signals == [PARENT_DEATH_SIGNAL] and not repeats
+    stopped = StopRequests(lambda: repeats.append(True))  # the tool's SIGINT, then its end
+    stopped.on_signal(signal.SIGINT)
+    stopped.on_parent_death(PARENT_DEATH_SIGNAL)
+    assert stopped.signals == [signal.SIGINT] and not repeats
+    user = StopRequests(lambda: repeats.append(True))
+    user.on_signal(signal.SIGINT)
+    user.on_signal(signal.SIGINT)
+    assert repeats == [True]
+    assert not StopRequests()  # no request yet
 
 
-def test_a_parent_death_signal_while_the_parent_s_threads_end_is_a_repeat(tmp_path):
-    """The handover itself: the parent's main thread (which started the child) has ended and
-    another of its threads still runs, so getppid() is still the parent. A signal then is
-    the kernel's repeat; before, it counted as a second request (seen: a killed experiment
-    left a bag without its footer, one run in a suite)."""
+def test_a_child_gets_the_parent_death_signal_of_its_own_while_the_parent_s_threads_end(
+        tmp_path):
+    """The handover itself: the parent's main thread (which started the child) ends while
+    another of its threads runs, then that one: the child, set up as the node executables
+    are (end_with_parent), gets PARENT_DEATH_SIGNAL, not a stop signal, and its requests
+    count one."""
     import subprocess
     import sys
     import time
 
     result = tmp_path / 'result'
     child = (
-        'import ctypes, os, signal, sys, time\n'
-        'from piezo_ros.nodes.spin import PR_SET_PDEATHSIG, repeated_parent_death\n'
-        'parent, got = int(sys.argv[1]), []\n'
-        'signal.signal(signal.SIGTERM, lambda *_: got.append(os.getppid() == parent))\n'
-        'ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)\n'
-        'open(sys.argv[2] + ".ready", "w").close()\n'
+        'import os, signal, sys, time\n'
+        'from piezo_ros.nodes.spin import (PARENT_DEATH_SIGNAL, STOP_SIGNALS, StopRequests,\n'
+        '                                  end_with_parent)\n'
+        'stop = StopRequests(lambda: sys.exit(3))\n'
+        'got = []\n'
+        'def death(signum, frame):\n'
+        '    got.append(signum)\n'
+        '    stop.on_parent_death(signum, frame)\n'
+        'for sig in STOP_SIGNALS:\n'
+        '    signal.signal(sig, stop.on_signal)\n'
+        'signal.signal(PARENT_DEATH_SIGNAL, death)\n'
+        'assert end_with_parent()\n'
+        'open(sys.argv[1] + ".ready", "w").close()\n'
         'end = time.monotonic() + 20\n'
-        'while not got and time.monotonic() < end:\n'
+        'while os.getppid() == int(os.environ.get("PARENT", "0")) or not got:\n'
+        '    if time.monotonic() > end: break\n'
         '    time.sleep(0.001)\n'
-        'ok = repeated_parent_death([signal.SIGTERM], parent)\n'
-        'open(sys.argv[2], "w").write(f"{got} {ok}")\n')
+        'time.sleep(0.2)  # any repeat\n'
+        'open(sys.argv[1], "w").write(f"{set(got) == {PARENT_DEATH_SIGNAL}} {stop.signals}")\n')
     parent = (
         'import ctypes, os, subprocess, sys, threading, time\n'
-        'threading.Thread(target=time.sleep, args=(3.0,)).start()  # keeps the process\n'
-        f'subprocess.Popen([sys.executable, "-c", {child!r}, str(os.getpid()), {str(result)!r}])\n'
+        'threading.Thread(target=time.sleep, args=(1.0,)).start()  # keeps the process\n'
+        f'subprocess.Popen([sys.executable, "-c", {child!r}, {str(result)!r}],\n'
+        '                 env=os.environ | {"PIEZO_PARENT_PID": str(os.getpid()),\n'
+        '                                   "PARENT": str(os.getpid())})\n'
         'end = time.monotonic() + 20\n'
         f'while not os.path.exists({str(result)!r} + ".ready") and time.monotonic() < end:\n'
         '    time.sleep(0.001)\n'
@@ -271,16 +290,15 @@ def test_a_parent_death_signal_while_the_parent_s_threads_end_is_a_repeat(tmp_pa
         assert time.monotonic() < deadline, 'no result from the child'
         time.sleep(0.01)
     assert proc.wait(timeout=30) == 0
-    # the signal came while getppid() was the parent, and it is taken as the repeat
-    assert result.read_text() == '[True] True'
+    from piezo_ros.nodes.spin import PARENT_DEATH_SIGNAL
+    assert result.read_text() == f'True [{int(PARENT_DEATH_SIGNAL)}]'
 
 
 @pytest.mark.parametrize('signum', ['SIGTERM', 'SIGKILL'])
 def test_a_terminated_experiment_stops_its_nodes_and_closes_the_bag(tmp_path, signum):
     """SIGTERM (as `kill` or a CI timeout sends) to piezo_experiment: it stops the three
     node processes and says so, and the bag reads back. SIGKILL: the nodes end with it (the
-    kernel sends them SIGTERM), and the recorder closes the bag. Before, it ended alone and
-    its stage, waveform and recorder went on running on the domain."""
+    kernel sends them the parent-death signal), and the recorder closes the bag."""
     import os
     import signal
     import time

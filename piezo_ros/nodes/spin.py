@@ -102,41 +102,50 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
-def end_with_parent() -> int | None:
-    """SIGTERM this process when the one named in PIEZO_PARENT_PID ends, if it is the parent
-    (cli/processes.py sets it), and return that pid: a SIGKILL of piezo_experiment then stops
-    its nodes the orderly way, and the recorder closes its bag, where they went on running on
-    the domain. Asked for here, in the child: the parent's hook for it (preexec_fn) is unsafe
-    in a process with threads, as rclpy's. The kernel sends the signal again as each thread
-    of the parent ends (the child is handed from thread to thread): `run` takes it once."""
+# the signal a node process gets when the tool that started it ends (cli/processes.py), a
+# signal of its own: the kernel sends it again as each of the parent's threads ends, and
+# none of those may count as a user's second request
+PARENT_DEATH_SIGNAL = signal.SIGUSR1
+
+
+def end_with_parent() -> bool:
+    """Have PARENT_DEATH_SIGNAL sent to this process when the one named in PIEZO_PARENT_PID
+    ends, if it is the parent (cli/processes.py sets it); returns whether it is asked for.
+
+    A SIGKILL of piezo_experiment then stops its nodes the orderly way, and the recorder
+    closes its bag, where they went on running on the domain. Asked for here, in the child:
+    the parent's hook for it (preexec_fn) is unsafe in a process with threads, as rclpy's."""
     parent = os.environ.pop(names.PARENT_PID_ENV, '')  # not for what this one starts
     if not parent.isdigit():
-        return None
-    ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        return False
+    ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, PARENT_DEATH_SIGNAL)
     if os.getppid() != int(parent):  # it ended before the request took hold
-        os.kill(os.getpid(), signal.SIGTERM)
-    return int(parent)
+        os.kill(os.getpid(), PARENT_DEATH_SIGNAL)
+    return True
 
 
-def repeated_parent_death(stop: list[int], parent: int | None) -> bool:
-    """Whether a signal is the kernel's repeat of the parent-death signal (see
-    `end_with_parent`): one came already and the parent is gone or ending. Counted as a
-    second request, it made the recorder give up its backlog and leave a bag to recover.
+class StopRequests:
+    """The requests to stop a process has had: each stop signal is one, the parent's death
+    one at most and only while nothing else asked (the kernel repeats it, and it follows a
+    tool's own orderly stop of its nodes). A second request calls on_repeated."""
 
-    While the parent's threads end one by one, this process stays theirs (getppid() is
-    still the parent) and takes a signal as each goes, over a few ms; the parent's main
-    thread is a zombie by then."""
-    return bool(stop) and parent is not None and (os.getppid() != parent
-                                                  or _ending(parent))
+    def __init__(self, on_repeated: Callable[[], None] | None = None) -> None:
+        self.signals: list[int] = []
+        self._on_repeated = on_repeated
 
+    def __bool__(self) -> bool:
+        return bool(self.signals)
 
-def _ending(pid: int) -> bool:
-    """Whether process pid is a zombie, being reaped, or gone."""
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            return f.read().rsplit(')', 1)[1].split()[0] in ('Z', 'X')
-    except (OSError, IndexError):
-        return True
+    def on_signal(self, signum: int, _frame=None) -> None:
+        """A stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT)."""
+        self.signals.append(signum)
+        if len(self.signals) > 1 and self._on_repeated is not None:
+            self._on_repeated()
+
+    def on_parent_death(self, signum: int, _frame=None) -> None:
+        """PARENT_DEATH_SIGNAL: a request only if none came before."""
+        if not self.signals:
+            self.signals.append(signum)
 
 
 HELP_FLAGS = ('-h', '--help')
@@ -167,20 +176,17 @@ def run(name: str, factory: Callable[[], Node], args: list[str] | None = None,
     if usage is not None and wants_help(args):
         print(usage())
         return
-    stop: list[int] = []
     node: Node | None = None
-    parent: int | None = None
 
-    def on_signal(signum: int, _frame) -> None:
-        if repeated_parent_death(stop, parent):
-            return
-        stop.append(signum)
-        if len(stop) > 1 and on_repeated_signal is not None and node is not None:
+    def repeated() -> None:
+        if on_repeated_signal is not None and node is not None:
             on_repeated_signal(node)
 
+    stop = StopRequests(repeated)
     for sig in STOP_SIGNALS:
-        signal.signal(sig, on_signal)
-    parent = end_with_parent()
+        signal.signal(sig, stop.on_signal)
+    signal.signal(PARENT_DEATH_SIGNAL, stop.on_parent_death)
+    end_with_parent()
     fastdds.use_profile(profile)  # before rclpy.init creates the participant
     status = 0
     try:
