@@ -48,10 +48,9 @@ def sim_waveform(g, **overrides) -> WaveformNode:
 
 def test_samples_match_the_function_and_cycles_end_the_run():
     with graph() as g:
-        node = sim_waveform(g, amplitude=90.0, frequency_hz=2.0, cycles=2, symmetry=0.4,
-                            wait_for_subscribers=0)
+        node = sim_waveform(g, amplitude=90.0, frequency_hz=2.0, cycles=2, symmetry=0.4)
         listener = Listener(g)
-        g.wait_for(lambda: node.matched_subscribers > 0, what='discovery')
+        g.wait_for(lambda: node.ready, what='discovery')
         n = 100  # 1 s = two 0.5 s cycles
         for k in range(n):
             listener.tick(T0_NS + k * P_NS)
@@ -72,8 +71,7 @@ def test_samples_match_the_function_and_cycles_end_the_run():
 
 def test_it_waits_for_its_subscribers_and_then_plays_from_the_start(capfd):
     """A waveform started before its readers had matched played into the void: with
-    wait_for_subscribers it sends its start value once that many have matched, plays from
-    t = 0 once both have acknowledged it, and says it waits."""
+    wait_for_subscribers it plays from t = 0 once that many have matched, and says it waits."""
     with graph() as g:
         node = sim_waveform(g, amplitude=70.0, frequency_hz=5.0, cycles=1,
                             wait_for_subscribers=2)
@@ -88,17 +86,14 @@ def test_it_waits_for_its_subscribers_and_then_plays_from_the_start(capfd):
         second = g.add(Node('second_listener', context=g.context))
         heard: list[float] = []
         second.create_subscription(Float64, 'voltage', lambda m: heard.append(m.data), 100)
-        g.wait_for(lambda: node.matched_subscribers == 2, what='the second subscriber')
-        first.tick(T0_NS + 9 * P_NS)  # matched: it sends its start value, and waits for it
-        g.wait_for(lambda: node.ready, what='the start value acknowledged by both')
+        g.wait_for(lambda: node.ready, what='the second subscriber, settled')
         start = T0_NS + 10 * P_NS
         for k in range(21):  # one 0.2 s cycle, then the final value
             first.tick(start + k * P_NS)
-        g.wait_for(lambda: len(heard) == 22, what='the cycle on the second reader')
+        g.wait_for(lambda: len(heard) == 21, what='the cycle on the second reader')
         expected = Waveform(amplitude=70.0, frequency_hz=5.0, cycles=1).sample(
             np.arange(21) * 0.01)
-        np.testing.assert_allclose(first.values, np.r_[expected[0], expected], rtol=0,
-                                   atol=1e-12)
+        np.testing.assert_allclose(first.values, expected, rtol=0, atol=1e-12)
         assert heard == first.values and node.done
     log = capfd.readouterr().err
     assert 'waiting for 2 subscriber(s) of /voltage (1 matched) before playing' in log
@@ -107,7 +102,7 @@ def test_it_waits_for_its_subscribers_and_then_plays_from_the_start(capfd):
 
 def test_stop_and_start_services():
     with graph() as g:
-        node = sim_waveform(g, autostart=False, wait_for_subscribers=0)
+        node = sim_waveform(g, autostart=False)
         listener = Listener(g)
         client_start = listener.node.create_client(Trigger, '/piezo_waveform/start')
         client_stop = listener.node.create_client(Trigger, '/piezo_waveform/stop')
@@ -115,6 +110,7 @@ def test_stop_and_start_services():
         listener.tick(T0_NS, expect_sample=False)
         g.wait_for(lambda: node.get_clock().now().nanoseconds == T0_NS, what='clock')
         assert listener.values == []
+        g.wait_for(lambda: node.ready, what='the listener matched, settled')
         assert g.wait_future(client_start.call_async(Trigger.Request())).success
         for k in range(1, 6):
             listener.tick(T0_NS + k * P_NS)

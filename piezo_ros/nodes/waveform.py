@@ -40,18 +40,15 @@ PARAMETERS = (
     ('rate_hz', 1000.0, describe('publish rate [Hz]', RATE_HZ_MIN, RATE_HZ_MAX)),
     ('autostart', True, describe('start playing at start-up')),
     ('wait_for_subscribers', 1, describe('play from t = 0 once voltage has this many matched '
-                                         'subscriptions (as ros2 topic pub -w) and every '
-                                         'reader acknowledged the start value; 0 = at once')),
+                                         'subscriptions (as ros2 topic pub -w); 0 = at once')),
     ('exit_when_done', False, describe('end the process after the last cycle')),
 )
 WAIT_MAX = 1000
 WAIT_LOG_S = 3.0  # how often a waiting waveform says so
 # A publisher counts a subscription as matched when it has discovered the reader; the reader
-# takes samples only once it has discovered the writer in turn (that can take a while on a
-# busy host), and a volatile reader never gets what was sent before. So the waveform sends
-# its start value once the count is reached, and plays from t = 0 once every reader has
-# acknowledged it: a reliable reader acknowledges only a writer it has matched.
-NOW = Duration(seconds=0)
+# takes samples only once it has discovered the writer in turn, and a volatile reader never
+# gets what was sent before: the waveform plays once the count has held this long [s].
+MATCH_SETTLE_S = 0.2
 DONE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -86,7 +83,7 @@ class WaveformNode(Node):
         self._start_ns: int | None = None
         self._waiting_since: float | None = None  # steady clock [s], while waiting
         self._waiting_logged = 0.0
-        self._start_sent_to: int | None = None  # the readers matched when it was sent
+        self._matched_at: float | None = None  # steady clock [s] the wanted count came at
         self.finished = Future()  # completed after the last cycle when exit_when_done is set
         self.exit_status = 0
         self._playing, self._finished = bool(values['autostart']), False
@@ -109,13 +106,15 @@ class WaveformNode(Node):
         return self._finished
 
     def _on_tick(self) -> None:
+        # the match's settling counts while the waveform idles too
+        settled = self._settled() if self._start_ns is None else True
         if not self._playing:
             return
         now = self.get_clock().now().nanoseconds
         if now == 0:
             return  # sim time without a /clock yet
         if self._start_ns is None:
-            if not self._announce_wait(self._readers_ready()):
+            if not self._announce_wait(settled):
                 return
             self._start_ns = now
         elapsed = (now - self._start_ns) * 1e-9
@@ -127,27 +126,18 @@ class WaveformNode(Node):
 
     @property
     def ready(self) -> bool:
-        """Whether it would play at its next tick: no subscribers to wait for, or as many as
-        wait_for_subscribers matched and its start value acknowledged by every reader."""
-        wanted = self.get_parameter('wait_for_subscribers').value
-        return wanted == 0 or (self._start_sent_to is not None
-                               and self.matched_subscribers >= wanted
-                               and self._pub.wait_for_all_acked(NOW))
+        """Whether it would play now: wait_for_subscribers matched for MATCH_SETTLE_S."""
+        return self._settled()
 
-    def _readers_ready(self) -> bool:
-        """`ready`, sending the start value to the readers matched now where it has not."""
+    def _settled(self) -> bool:
         wanted = self.get_parameter('wait_for_subscribers').value
-        matched = self.matched_subscribers
-        if wanted == 0:
-            return True
-        if matched < wanted:
-            self._start_sent_to = None
-            return False
-        if self._start_sent_to != matched:
-            self._pub.publish(Float64(data=self._waveform.value(0.0)))
-            self._start_sent_to = matched
-            return False
-        return self._pub.wait_for_all_acked(NOW)
+        if self.matched_subscribers < max(wanted, 1):
+            self._matched_at = None
+            return wanted == 0
+        now = time.monotonic()
+        if self._matched_at is None:
+            self._matched_at = now
+        return wanted == 0 or now - self._matched_at >= MATCH_SETTLE_S
 
     def _announce_wait(self, settled: bool) -> bool:
         """Returns settled; says every few seconds that it waits, and for how long (on the
@@ -163,7 +153,7 @@ class WaveformNode(Node):
             return True
         now = time.monotonic()
         if matched >= wanted:
-            return False  # matched: the start value sent, not yet acknowledged by all
+            return False  # matched, settling
         if self._waiting_since is None:
             self._waiting_since = self._waiting_logged = now
             self.get_logger().info(f'waiting for {wanted} subscriber(s) of '
@@ -189,7 +179,6 @@ class WaveformNode(Node):
 
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._start_ns, self._playing, self._finished = None, True, False
-        self._start_sent_to = None
         self._pub_done.publish(Bool(data=False))
         response.success, response.message = True, f'playing {self._waveform.shape} from t = 0'
         return response
