@@ -46,9 +46,10 @@ PARAMETERS = (
 WAIT_MAX = 1000
 WAIT_LOG_S = 3.0  # how often a waiting waveform says so
 # A publisher counts a subscription as matched when it has discovered the reader; the reader
-# takes samples only once it has discovered the writer in turn, and a volatile reader never
-# gets what was sent before: the waveform plays once the count has held this long [s].
-MATCH_SETTLE_S = 0.2
+# takes samples only once it has discovered the writer in turn, which no API of rclpy shows,
+# and a volatile reader never gets what was sent before: the waveform plays once the count
+# has held this long [s], a margin over the lag seen on a busy host.
+MATCH_SETTLE_S = 0.5
 DONE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
