@@ -77,6 +77,9 @@ def check_replay(bag: Path, low_m: float, high_m: float) -> None:
     assert states.stamps_ns[0] < first_command_ns and states.position[0, 0] == 0.0
     peak = row.offline.peak_displacement_m
     assert low_m < peak < high_m
+    # the time origin is the drive's start: the loop's offset at 0 V after cycle 1 and the
+    # peak lag are the paper's (about 5.4 um and 14-15 ms), not those of a shifted origin
+    assert 5e-6 < row.node.residual_displacement_m < 6e-6 and 0.012 < row.node.peak_lag_s < 0.017
     assert np.max(np.abs(e.recorded.displacement - e.offline.displacement)) <= 1e-12 * peak
     for field in ('peak_displacement_m', 'residual_displacement_m', 'loop_width_m'):
         assert abs(getattr(row.node, field) - getattr(row.offline, field)) <= 1e-12 * peak
