@@ -190,14 +190,20 @@ class RecorderProcess:
                                      stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
         self.node = g.add(Node('flood_pub', context=g.context))
         self.pub = self.node.create_publisher(Float64, 'flood', qos)
+        self.status: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, 'diagnostics', lambda m: self.status.update(
+            {kv.key: kv.value for s in m.status if s.name == '/piezo_recorder'
+             for kv in s.values}), 10)
         self.g = g
 
     def wait_subscribed(self) -> None:
+        """Until the recorder's reader has matched the publisher: the publisher's own count
+        comes first, and what it sends before the reader's side is dropped, uncounted."""
         def up() -> bool:
             assert self.proc.poll() is None, self.proc.stdout.read()
-            return self.pub.get_subscription_count() > 0
-        self.g.wait_for(up, timeout_s=30.0, what='recorder process')
-        # the recorder subscribes after discovering the publisher; its reader is now matched
+            return self.pub.get_subscription_count() > 0 and int(
+                self.status.get('/flood publishers', 0)) > 0
+        self.g.wait_for(up, timeout_s=30.0, what='recorder process, its reader matched')
 
     def publish(self, n: int, rate_hz: float | None = None) -> int:
         """Publish 0 .. n-1; where the recorder holds the publisher back (a full KEEP_ALL

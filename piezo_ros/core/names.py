@@ -46,11 +46,19 @@ SAMPLES = 'samples'                      # stage: joint_states samples published
 APPLIED_PUBLISHED = 'applied_published'  # stage: applied_commands messages published
 RECEIVED_SUFFIX = ' received'            # recorder: '<topic> received', messages taken
 LAST_SEQUENCE_SUFFIX = ' last sequence number'  # recorder: '<topic> ...', of its writer
+# recorder: '<topic> publishers', the writers its reader has matched (a publisher counts the
+# reader as matched before the reader has matched it, and the reader drops what comes first)
+PUBLISHERS_SUFFIX = ' publishers'
 
 
 def received_key(topic: str) -> str:
     """The recorder's diagnostics key of the messages it took on topic."""
     return topic + RECEIVED_SUFFIX
+
+
+def publishers_key(topic: str) -> str:
+    """The recorder's diagnostics key of the publishers its reader of topic has matched."""
+    return topic + PUBLISHERS_SUFFIX
 
 
 def last_sequence_key(topic: str) -> str:

@@ -376,6 +376,8 @@ class RecorderNode(Node):
         values = {'queued_operations': self._writer.backlog,
                   'receiving_waited_s': round(self._writer.waited_s, 3),
                   **{names.received_key(t): n for t, n in sorted(self._received.items())},
+                  **{names.publishers_key(t): s.get_publisher_count()
+                     for t, s in sorted(self._subs.items())},
                   **{f'{t} written': written.get(t, 0) for t in sorted(self._received)},
                   **{f'{t} heard twice': n for t, n in sorted(self.mixed.items())},
                   **{f'{t} lost': n for t, n in sorted(self.lost.items())},
