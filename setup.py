@@ -15,7 +15,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xacro')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
-    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'mcap',
+    install_requires=['setuptools', 'numpy', 'numba', 'scipy', 'pyyaml', 'matplotlib', 'mcap',
                       'zstandard', 'lz4'],
     zip_safe=True,
     maintainer='piezo_ros maintainers',

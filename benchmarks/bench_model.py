@@ -122,14 +122,71 @@ def step_cost() -> None:
     for value in u[:20_000]:
         s = s + 1e-3 * rhs(P, value, 0.0, s)
     euler = (time.perf_counter() - start) / 20_000
-    _, t_trace = timed(simulate, np.asarray(u), 1e-3)
-    write_table('step_cost', 'Per-step and offline trace cost',
-                ['measure', 'value', 'baseline (explicit Euler step, numpy)', 'ratio'],
+    long_u = Waveform(amplitude=100.0).sample(np.arange(2_000_000) * 1e-5)  # 20 cycles
+    _, t_trace = timed(simulate, long_u, 1e-5)
+    rate = long_u.size / t_trace
+    write_table('step_cost', 'Per-step and offline trace cost (one joint)',
+                ['measure', 'value', 'baseline', 'ratio', 'target', 'met'],
                 [['node model step [µs/step]', f'{per_step * 1e6:.2f}',
-                  f'{euler * 1e6:.2f} µs', f'{per_step / euler:.2f}'],
-                 ['offline trace [samples/s]', f'{n / t_trace:.3g}', f'{1 / euler:.3g}/s',
-                  f'{(n / t_trace) * euler:.1f}']],
-                'Targets: <= 2 µs/step, >= 1e6 samples/s.')
+                  f'explicit Euler step, numpy: {euler * 1e6:.2f} µs', f'{per_step / euler:.2f}',
+                  '<= 0.5', _met(per_step / euler <= 0.5)],
+                 ['offline trace, 2e6 samples [samples/s]', f'{rate:.3g}', '', '',
+                  '>= 1e8', _met(rate >= 1e8)]],
+                'The node\'s step: PiezoStage.step on floats, as the stage node ticks. '
+                'Offline: simulate() of 20 cycles of the 100 V triangle at 100 kHz, compiled '
+                '(best of 3 or more runs, the first call\'s compilation or cache load left '
+                'out: see the next table).')
+
+
+def _met(ok: bool) -> str:
+    return 'yes' if ok else 'NO'
+
+
+COMPILE_PROBE = """
+import json, sys, time
+import numpy as np
+start = time.perf_counter()
+from piezo_ros.core.model import kernels  # noqa: F401  numba's import
+imported = time.perf_counter()
+from piezo_ros.core import simulate
+from piezo_ros.core.identify.simulate import Sampled, displacement
+from piezo_ros.core.model.params import StageParams
+u = np.linspace(0.0, 100.0, 1000)
+simulate(u, 1e-3)
+traced = time.perf_counter()
+displacement(StageParams(), Sampled(u, 1e-3))
+fitted = time.perf_counter()
+print(json.dumps([imported - start, traced - imported, fitted - traced]))
+"""
+
+
+def compile_cost() -> None:
+    """The kernels' first calls in a fresh process: compiled into an empty cache, then from
+    that cache."""
+    import json
+    import os
+    import subprocess
+    import tempfile
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix='piezo_numba_') as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for case in ('cold (empty cache: compiles)', 'warm (cached)', 'warm (cached)'):
+            out = subprocess.run([sys.executable, '-c', COMPILE_PROBE], env=env, check=True,
+                                 capture_output=True, text=True, timeout=600).stdout
+            numba_import, trace, identify = json.loads(out)
+            first = trace + identify
+            rows.append([case, f'{numba_import:.2f}', f'{trace:.2f}', f'{identify:.2f}',
+                         f'{first:.2f}', '' if case.startswith('cold') else _met(first <= 0.5)])
+    write_table('kernels_compile', 'Compiled kernels: first calls in a fresh process',
+                ['case', 'import numba [s]', 'first simulate() [s]',
+                 'first identification simulation [s]', 'first calls [s]',
+                 'first calls <= 0.5 s'], rows,
+                'Each row a new Python process with NUMBA_CACHE_DIR set to one new directory: '
+                'the first compiles every kernel it calls and caches it, the others load them. '
+                'numba\'s import is paid once per process by the offline paths only (the nodes '
+                'never import it). Target: first calls from the cache <= 0.5 s; the cold '
+                'compile is information.')
 
 
 def _scalar_steps(joints: int, u: np.ndarray) -> float:
@@ -175,25 +232,36 @@ def joints() -> None:
         held = _per_step(stage, lambda: [stage.advance() for _ in commands])
         moving = _per_step(stage, lambda: [(stage.apply(c), stage.advance()) for c in commands])
         scalar = _scalar_steps(n, u[:max(5, min(500, 20_000 // n))])
-        samples = max(200, min(20_000, 2_000_000 // n))
+        samples = max(200, min(20_000, 20_000_000 // n))
         trace_u = np.outer(Waveform(amplitude=100.0).sample(np.arange(samples) * 1e-4),
                            np.linspace(0.8, 1.0, n))
         _, t_trace = timed(simulate, trace_u, 1e-4, params)
+        _, t_exp = timed(np.exp, trace_u)  # with its output allocated, as simulate's are
+        per_sample, per_exp = t_trace / trace_u.size, t_exp / trace_u.size
         rows.append([n, f'{held * 1e6:.1f}', f'{moving * 1e6:.1f}', f'{scalar * 1e6:.1f}',
-                     f'{scalar / moving:.1f}', f'{trace_u.size / t_trace:.3g}'])
+                     f'{scalar / moving:.1f}', samples, f'{trace_u.size / t_trace:.3g}',
+                     f'{per_sample * 1e9:.2f}', f'{per_exp * 1e9:.2f}',
+                     f'{per_sample / per_exp:.2f}',
+                     _met(scalar / moving >= 30.0 and per_sample / per_exp <= 4.0)
+                     if n == 1000 else ''])
     write_table('joints_model', 'The model over many joints (one call for all)',
                 ['joints', 'step, voltages held [µs]', 'step with new voltages on every joint '
-                 '[µs]', 'loop of scalar stages [µs/step]', 'speed-up', 'offline trace '
-                 '[joint-samples/s]'], rows,
+                 '[µs]', 'loop of scalar stages [µs/step]', 'speed-up', 'offline samples',
+                 'offline trace [joint-samples/s]', 'offline [ns/joint-sample]',
+                 'np.exp pass [ns/element]', 'offline / np.exp', 'targets met'], rows,
                 'A step: advance() of all joints; with new voltages: apply() (the exact '
                 'hysteresis update) then advance(); each the best of 3 or more 1 Hz cycles '
                 'at 1 kHz from rest. The loop: the same closed forms on Python '
                 'floats, joint by joint. Offline: simulate() of a 10 kHz triangle, a column per '
-                'joint with its own amplitude and alpha. Targets: 1000 joints <= 30 µs per '
-                'step; >= 1e8 joint-samples/s offline.')
+                'joint with its own amplitude and alpha, compiled; np.exp: one pass over as '
+                'many elements, in the same run (its cost per element depends on the SIMD '
+                'the CPU offers numpy, the kernel\'s far less). Targets: 1000 joints with new '
+                'voltages >= 30x the loop of scalar stages; offline for 1000 joints <= 4 '
+                'np.exp passes per joint-sample.')
 
 
 if __name__ == '__main__':
     accuracy()
     step_cost()
+    compile_cost()
     joints()

@@ -398,15 +398,3 @@ def test_fit_of_steps_at_exact_instants(stage):
     result = fit([record])
     errors = relative_errors(result, p)
     assert max(errors.values()) <= 1e-6, errors
-
-
-@pytest.mark.parametrize('b', [4378.67, 2 * np.sqrt(3e5 * 2.17), 200.0])
-def test_the_array_closed_form_equals_zoh(b):
-    """Overdamped, critical and underdamped: gammas over an array of steps is zoh's Gamma."""
-    from piezo_ros.core.model.discretize import gammas, zoh
-    h = np.array([1e-7, 3.3e-4, 1e-3, 0.05])
-    g0, g1 = gammas(2.17, b, 3e5, h)
-    for i, step in enumerate(h):
-        c = zoh(2.17, b, 3e5, float(step))
-        assert g0[i] == pytest.approx(c.g0, rel=1e-9, abs=1e-22)
-        assert g1[i] == pytest.approx(c.g1, rel=1e-9, abs=1e-22)

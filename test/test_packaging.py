@@ -76,9 +76,9 @@ def test_help_prints_usage_and_starts_nothing(executable, parameter):
 # keys of ros/rosdistro's rosdep/python.yaml that package.xml uses (read at rosdistro
 # commit 8468e88 of 2026-08-22); a ROS package's name (rclpy, std_msgs, ...) resolves from the
 # distribution itself
-ROSDEP_KEYS = frozenset({'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
-                         'mcap-ros2-support', 'python3-pytest', 'python3-hypothesis',
-                         'python3-flake8', 'python3-rosbags-pip'})
+ROSDEP_KEYS = frozenset({'python3-numpy', 'python3-numba', 'python3-scipy', 'python3-yaml',
+                         'python3-matplotlib', 'mcap-ros2-support', 'python3-pytest',
+                         'python3-hypothesis', 'python3-flake8', 'python3-rosbags-pip'})
 ROS_PACKAGES = frozenset({'rclpy', 'std_msgs', 'sensor_msgs', 'std_srvs', 'rcl_interfaces',
                           'builtin_interfaces', 'rosgraph_msgs', 'diagnostic_msgs',
                           'ament_index_python', 'launch', 'launch_ros'})
@@ -139,11 +139,11 @@ def test_ros2_control_snippet_is_wired_to_the_stage_topics():
 
 
 @pytest.mark.parametrize('module', ['stage', 'waveform', 'controller'])
-def test_the_device_executables_load_no_bag_writer_scipy_or_matplotlib(module):
+def test_the_device_executables_load_no_bag_writer_numba_scipy_or_matplotlib(module):
     """What each start of a node imports is start-up time: the stage loaded mcap's writer
     (0.1 s) only for an exception class, through nodes/spin.py."""
     code = (f'import sys, piezo_ros.nodes.{module}; print(sorted(m for m in ("mcap", "scipy", '
-            '"matplotlib", "piezo_ros.core.bag.writer") if m in sys.modules))')
+            '"numba", "matplotlib", "piezo_ros.core.bag.writer") if m in sys.modules))')
     out = subprocess.run([sys.executable, '-c', code], cwd=REPO, capture_output=True,
                          text=True, timeout=60, check=True).stdout
     assert out.strip() == '[]'

@@ -11,13 +11,16 @@ fast content such as steps shows), then ln d, alpha, ln beta, gamma/beta (so tha
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from piezo_ros.core.identify.simulate import Events, Excitation, Sampled, displacement
+from piezo_ros.core.identify.threads import one_blas_thread
 from piezo_ros.core.model.hysteresis import BoucWen
 from piezo_ros.core.model.params import ParameterError, StageParams
 
@@ -307,66 +310,70 @@ def fit(records: Sequence[Record], mass: float = StageParams().m,
     iteration = [0]
 
     def jacobian(theta: np.ndarray) -> np.ndarray:
-        """Central differences (the model costs a millisecond): accurate to 1e-10."""
+        """Central differences (the model costs a millisecond): accurate to 1e-10. The
+        simulations run on every core (the compiled simulator releases the GIL)."""
         iteration[0] += 1
         if progress:
             progress(iteration[0], float(np.sqrt(np.mean(residual(theta) ** 2))) / UM)
         low, high = coords.bounds()
-        cols = []
+        points = []
         for i in range(theta.size):
             h = 1e-6 * max(1.0, abs(theta[i]))
             up, down = theta.copy(), theta.copy()
             up[i] = min(theta[i] + h, high[i])
             down[i] = max(theta[i] - h, low[i])
-            cols.append((model(up) - model(down)) / (up[i] - down[i]))
-        return np.stack(cols, 1)
+            points += [up, down]
+        x = list(pool.map(model, points))
+        return np.stack([(x[2 * i] - x[2 * i + 1]) / (points[2 * i][i] - points[2 * i + 1][i])
+                         for i in range(theta.size)], 1)
 
     start = seed(records, mass, fixed)
-    evaluations = 0
-    if 'b/m' in coords.names:
-        # first with the fast pole held at the seed's: slow data hardly see it, and from a
-        # rough start the solver could trade it for the others and drift off to b/m -> inf
-        coords = _Coordinates(mass, fixed, math.log(start.b / start.m))
-        result = _solve(residual, jacobian, coords, coords.theta(start), 1e-8)
+    with ThreadPoolExecutor(os.cpu_count() or 1) as pool, one_blas_thread():
+        evaluations = 0
+        if 'b/m' in coords.names:
+            # first with the fast pole held at the seed's: slow data hardly see it, and from a
+            # rough start the solver could trade it for the others and drift off to b/m -> inf
+            coords = _Coordinates(mass, fixed, math.log(start.b / start.m))
+            result = _solve(residual, jacobian, coords, coords.theta(start), 1e-8)
+            evaluations += result.nfev
+            start = coords.physical(result.x)
+            coords = _Coordinates(mass, fixed)
+        result = _solve(residual, jacobian, coords, coords.theta(start), TOLERANCE)
         evaluations += result.nfev
-        start = coords.physical(result.x)
-        coords = _Coordinates(mass, fixed)
-    result = _solve(residual, jacobian, coords, coords.theta(start), TOLERANCE)
-    evaluations += result.nfev
-    best = coords.physical(result.x)
-    dof = max(measured.size - result.x.size, 1)
-    noise = math.sqrt(2.0 * result.cost / dof)
-    jac = jacobian(result.x)
-    iteration[0] -= 1
-    try:
-        cov_theta = np.linalg.inv(jac.T @ jac) * noise ** 2
-    except np.linalg.LinAlgError as exc:
-        raise FitError('the data do not determine the parameters (singular Jacobian): '
-                       'hold some with --fix or excite more') from exc
-    names = coords.free_physical()
-    # the physical parameters' sensitivity to theta, by central differences of the map
-    dp = np.empty((len(names), result.x.size))
-    for i in range(result.x.size):
-        h = 1e-7 * max(1.0, abs(result.x[i]))
-        up, down = result.x.copy(), result.x.copy()
-        up[i] += h
-        down[i] -= h
-        dp[:, i] = (_vector(coords.physical(up), names)
-                    - _vector(coords.physical(down), names)) / (2 * h)
-    cov = dp @ cov_theta @ dp.T
-    sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    corr = cov / np.outer(np.where(sigma > 0, sigma, 1.0), np.where(sigma > 0, sigma, 1.0))
-    rms, offset = {}, 0
-    final = (model(result.x) - measured) / UM
-    for r in records:
-        part = final[offset:offset + r.displacement.size]
-        offset += r.displacement.size
-        rms[r.name] = 100.0 * float(np.sqrt(np.mean(part ** 2))) / max(r.range_m, 1e-300)
-    return Fit(best, dict(zip(names, sigma.tolist())),
-               {(a, b): float(corr[i, j]) for i, a in enumerate(names)
-                for j, b in enumerate(names) if i < j},
-               tuple(names), rms, iteration[0], int(evaluations),
-               time.perf_counter() - started, result.message, noise / UM, start)
+        best = coords.physical(result.x)
+        dof = max(measured.size - result.x.size, 1)
+        noise = math.sqrt(2.0 * result.cost / dof)
+        jac = jacobian(result.x)
+        iteration[0] -= 1
+        try:
+            cov_theta = np.linalg.inv(jac.T @ jac) * noise ** 2
+        except np.linalg.LinAlgError as exc:
+            raise FitError('the data do not determine the parameters (singular Jacobian): '
+                           'hold some with --fix or excite more') from exc
+        names = coords.free_physical()
+        # the physical parameters' sensitivity to theta, by central differences of the map
+        dp = np.empty((len(names), result.x.size))
+        for i in range(result.x.size):
+            h = 1e-7 * max(1.0, abs(result.x[i]))
+            up, down = result.x.copy(), result.x.copy()
+            up[i] += h
+            down[i] -= h
+            dp[:, i] = (_vector(coords.physical(up), names)
+                        - _vector(coords.physical(down), names)) / (2 * h)
+        cov = dp @ cov_theta @ dp.T
+        sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        corr = cov / np.outer(np.where(sigma > 0, sigma, 1.0), np.where(sigma > 0, sigma, 1.0))
+        rms, offset = {}, 0
+        final = (model(result.x) - measured) / UM
+        for r in records:
+            part = final[offset:offset + r.displacement.size]
+            offset += r.displacement.size
+            rms[r.name] = 100.0 * float(np.sqrt(np.mean(part ** 2))) / max(r.range_m, 1e-300)
+        return Fit(best, dict(zip(names, sigma.tolist())),
+                   {(a, b): float(corr[i, j]) for i, a in enumerate(names)
+                    for j, b in enumerate(names) if i < j},
+                   tuple(names), rms, iteration[0], int(evaluations),
+                   time.perf_counter() - started, result.message, noise / UM, start)
 
 
 def _solve(residual, jacobian, coords: _Coordinates, theta0: np.ndarray, tolerance: float):

@@ -44,28 +44,6 @@ def zoh(m: float, b: float, k: float, dt: float) -> Zoh:
     return Zoh(c - s * sh, sh, -k / m * sh, c + s * sh, (1.0 - c + s * sh) / k, sh / m)
 
 
-def gammas(m: float, b: float, k: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gamma(h) = A^-1 (exp(A h) - I) B for an array of step lengths h: the
-    closed form of `zoh` in numpy (`zoh` stays on floats for the runner's partial steps)."""
-    s = -b / (2.0 * m)
-    q2 = s * s - k / m
-    e = np.exp(s * h)
-    if q2 > 0.0:
-        q = np.sqrt(q2)
-        qh = q * h
-        near = qh < 20.0  # as in zoh: cosh, sinh while they stay finite, exact near q = 0
-        with np.errstate(over='ignore', invalid='ignore'):
-            e1, e2 = np.exp((s + q) * h), np.exp((s - q) * h)
-            c = np.where(near, e * np.cosh(np.where(near, qh, 0.0)), 0.5 * (e1 + e2))
-            sh = np.where(near, e * np.sinh(np.where(near, qh, 0.0)) / q, 0.5 * (e1 - e2) / q)
-    elif q2 < 0.0:
-        w = np.sqrt(-q2)
-        c, sh = e * np.cos(w * h), e * np.sin(w * h) / w
-    else:
-        c, sh = e, e * h
-    return (1.0 - c + s * sh) / k, sh / m
-
-
 class JointZoh:
     """The ZOH coefficients of many joints, computed once per distinct (m, b, k).
 

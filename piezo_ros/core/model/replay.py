@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezo_ros.core.model.params import ParameterError
+from piezo_ros.core.model.params import PHYSICAL, ParameterError
 from piezo_ros.core.model.runner import Applied
-from piezo_ros.core.model.stage import Joints, PiezoStage
+from piezo_ros.core.model.stage import Joints, as_joints
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,8 @@ def replay(params: Joints, applied: Sequence[Applied], times_ns: np.ndarray) -> 
 
     The stage publishes both (`applied_commands`, `joint_states`), so the replay of a
     recording equals what the stage published to round-off: the model is exact between
-    instants, whatever the steps.
+    instants, whatever the steps. The same closed forms, in compiled code
+    (`kernels.replay`).
 
     Raises:
         ParameterError: If no event sets the state to rest before the first instant asked
@@ -44,21 +45,17 @@ def replay(params: Joints, applied: Sequence[Applied], times_ns: np.ndarray) -> 
     if any(b.t_ns < a.t_ns for a, b in zip(events, events[1:])) or np.any(np.diff(times_ns) < 0):
         raise ParameterError('the timeline goes back in time (a clock jump): replay each '
                              'part on its own')
-    stage = PiezoStage(params)
-    n = stage.joints
-    out = {k: np.empty((times_ns.size, n)) for k in ('x', 'v', 'z', 'u')}
-    t, e = events[0].t_ns, 0
-    for i, sample in enumerate(times_ns.tolist()):
-        # what is stamped at a sample's instant acts after it, as in StageRunner
-        while e < len(events) and events[e].t_ns < sample:
-            stage.advance_by((events[e].t_ns - t) * 1e-9)
-            t = events[e].t_ns
-            if events[e].rest:
-                stage.reset()
-            stage.apply(events[e].voltage)
-            e += 1
-        stage.advance_by((sample - t) * 1e-9)
-        t = sample
-        for k in out:
-            out[k][i] = getattr(stage, k)
-    return Replayed(times_ns, out['x'], out['v'], out['z'], out['u'])
+    from piezo_ros.core.model import kernels  # numba: offline paths only
+
+    joints = as_joints(params)
+    n = len(joints)
+    event_u = np.empty((len(events), n))
+    for i, event in enumerate(events):
+        event_u[i] = event.voltage  # one value for all joints, or one each
+    m, b, k, d, alpha, beta, gamma, f_ext = (np.array([getattr(p, name) for p in joints])
+                                             for name in PHYSICAL)
+    out = [np.empty((times_ns.size, n)) for _ in range(4)]
+    kernels.replay(np.array([e.t_ns for e in events], np.int64), event_u,
+                   np.array([e.rest for e in events]), np.ascontiguousarray(times_ns),
+                   m, b, k, k * d, f_ext, alpha * d, beta - gamma, beta + gamma, *out)
+    return Replayed(times_ns, *out)

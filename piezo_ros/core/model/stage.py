@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 from piezo_ros.core.model.discretize import JointZoh, Zoh
 from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
 from piezo_ros.core.model.params import ParameterError, StageParams, finite
-from piezo_ros.core.model.trace import BLOCK, CHUNK, block_response, joint_major
+from piezo_ros.core.model.trace import joint_major
 
 Joints = StageParams | Sequence[StageParams]
 _TABLE1 = (StageParams(),)  # frozen: one for every stage that takes the defaults
@@ -219,37 +219,18 @@ class PiezoStage:
 
     def trace(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x, v, z at each sample of u (samples x joints), each sample held for dt, from the
-        current state (which stays as it is)."""
-        u_rows = joint_major(u)
-        joints, n = u_rows.shape
-        z = self._hysteresis.path(u_rows.T, self.u, self.z)
-        if n == 0:
-            return np.empty(u.shape), np.empty(u.shape), z
-        z_rows = joint_major(self._hysteresis.output(z))
-        padded = -(-n // BLOCK) * BLOCK  # the force past the end is 0, and moves nothing before
-        x, v = np.empty((joints, padded)), np.empty((joints, padded))
-        step = max(1, CHUNK // padded)
-        force = np.zeros((min(step, joints), padded))
-        for group, c in self._zohs.by_group(self._dt):
-            response = block_response(c)
-            group = np.arange(joints)[group]
-            for i in range(0, group.size, step):
-                j = group[i:i + step]
-                f = force[:j.size]
-                if j[-1] - j[0] == j.size - 1:  # consecutive joints: no copies
-                    j = slice(j[0], j[-1] + 1)
-                np.multiply(u_rows[j], self._kd[j, None], out=f[:, :n])
-                f[:, :n] -= self._k[j, None] * z_rows[j]
-                if self._has_f:
-                    f[:, :n] += self._f[j, None]
-                if isinstance(j, slice):
-                    response(f, self.x[j], self.v[j], x[j], v[j])
-                else:
-                    xj, vj = np.empty(f.shape), np.empty(f.shape)
-                    response(f, self.x[j], self.v[j], xj, vj)
-                    x[j], v[j] = xj, vj
-        x, v = x[:, :n], v[:, :n]
-        return x.T, v.T, z
+        current state (which stays as it is), in compiled code (`kernels`)."""
+        from piezo_ros.core.model import kernels  # numba: offline paths only
+
+        u_rows = np.ascontiguousarray(joint_major(u))
+        x, v, z = (np.empty(u_rows.shape) for _ in range(3))
+        coefficients = np.empty((self.joints, 6))
+        coefficients[:] = np.array(self._zoh).T  # floats shared, or one column per joint
+        h = self._hysteresis
+        kernels.bouc_wen_trace(u_rows, self.u.copy(), self.z.copy(), self.x.copy(),
+                               self.v.copy(), h.alpha_d, h.c_towards, h.c_away, self._kd,
+                               self._k, self._f, coefficients, x, v, z)
+        return x.T, v.T, z.T
 
     def step(self, u: ArrayLike) -> np.ndarray:
         """Apply u, advance one step, and return the new displacements [m] (raises as
@@ -285,7 +266,7 @@ def simulate(voltage: ArrayLike, dt: float, params: Joints | None = None,
     """Simulate a sampled voltage trace, each sample held for dt.
 
     Gives the numbers of stepping a PiezoStage with `apply` then `advance`, to round-off,
-    at numpy speed.
+    in compiled loops.
 
     Args:
         voltage: Voltage samples [V]: (samples,) drives every joint alike, (samples, joints)
@@ -317,7 +298,9 @@ def simulate(voltage: ArrayLike, dt: float, params: Joints | None = None,
         u2 = np.broadcast_to(u2, (u2.shape[0], n))
     x, v, z = stage.trace(u2)
     shape = u_arr.shape if n == 1 and u_arr.ndim == 1 else u2.shape
-    return SimulationResult(np.arange(u2.shape[0]) * dt, np.array(u2).reshape(shape),
+    time = np.arange(u2.shape[0], dtype=float)
+    time *= dt
+    return SimulationResult(time, np.array(u2).reshape(shape),
                             x.reshape(shape), v.reshape(shape), z.reshape(shape))
 
 

@@ -1,0 +1,296 @@
+"""Compiled loops of the offline paths: whole traces, replays and the identification
+simulator, one joint after another, each sample in sequence.
+
+numba is imported here and nowhere else; the nodes never import this module (their ticks
+stay on floats and numpy, and start-up does not pay numba's import). The kernels compile
+once per install and are cached; where numba finds no writable place for the cache they
+compile in each process instead (see `_jit`).
+
+The laws are the closed forms of `hysteresis` and `discretize`, exact at any step: the
+Bouc-Wen increment is y + (y_inf - y)(1 - exp(-c w)) with its zero crossing solved in
+closed form, and the linear stage is its exact zero-order-hold recurrence.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from piezo_ros.core.model.discretize import zoh as _zoh_python
+
+# expm1(x) as its Taylor polynomial where |x| is small: to x^6 / 6! below 2^-7, to
+# x^10 / 10! below 2^-3 (the first term left out is under 2^-53 of the sum); beyond, libm's
+# expm1. Polynomials the compiler can pipeline, where a libm call is the loops' bottleneck
+TAYLOR_SHORT_BELOW = 2.0 ** -7
+TAYLOR_BELOW = 2.0 ** -3
+
+# IEEE results for a division by 0 (inf, not an exception), multiply-adds fused, the GIL
+# released (the fit's simulations run in threads)
+OPTIONS = {'error_model': 'numpy', 'fastmath': {'contract'}}
+
+
+def _jit(**options):
+    """njit with the cache where numba finds a writable place for it (beside this file, or
+    the user's cache directory, or NUMBA_CACHE_DIR); else compiled in each process."""
+    def decorate(function):
+        try:
+            return njit(cache=True, **OPTIONS, **options)(function)
+        except RuntimeError:  # 'cannot cache function ...: no locator available'
+            return njit(**OPTIONS, **options)(function)
+    return decorate
+
+
+_compiled = _jit(nogil=True)
+_inline = _jit(inline='always')
+
+zoh = _inline(_zoh_python)
+
+
+@_inline
+def expm1(x: float) -> float:
+    """exp(x) - 1 to a few ulp, exactly x for tiny x (and 0 at 0)."""
+    a = abs(x)
+    if a < TAYLOR_SHORT_BELOW:
+        return x * (1.0 + x * (1.0 / 2.0 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (
+            1.0 / 120.0 + x * (1.0 / 720.0))))))
+    if a < TAYLOR_BELOW:
+        return x * (1.0 + x * (1.0 / 2.0 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (
+            1.0 / 120.0 + x * (1.0 / 720.0 + x * (1.0 / 5040.0 + x * (1.0 / 40320.0 + x * (
+                1.0 / 362880.0 + x * (1.0 / 3628800.0))))))))))
+    return math.expm1(x)
+
+
+@_inline
+def _relax(z: float, s: float, w: float, alpha_d: float, c: float, y_inf: float) -> float:
+    """z after a travel w in direction s on one branch: y = s z relaxes towards
+    y_inf = alpha d / c, y (1 + e) - y_inf e with e = expm1(-c w); dy/dw = alpha d where
+    c is 0 (or so small that y_inf overflows, and c w is below round-off)."""
+    if math.isinf(y_inf) or c == 0.0:
+        return z + s * alpha_d * w
+    return _relaxed(z, s, y_inf, expm1(-c * w))
+
+
+@_inline
+def _relaxed(z: float, s: float, y_inf: float, e: float) -> float:
+    """`_relax` given e = expm1(-c w)."""
+    return z * (1.0 + e) - s * y_inf * e
+
+
+@_inline
+def bouc_wen_step(z: float, du: float, alpha_d: float, c_towards: float, c_away: float,
+                  y_towards: float, y_away: float) -> float:
+    """z after the voltage changes by du along a monotone path (eq 12 in closed form).
+
+    c_towards = beta - gamma (z moving towards zero), c_away = beta + gamma, and
+    y_towards, y_away = alpha d over each. z crosses zero at most once per increment:
+    there the travel left goes on from z = 0 at the other rate."""
+    if not (du > 0.0 or du < 0.0):  # held (or NaN): z stays
+        return z
+    s = 1.0 if du > 0.0 else -1.0
+    w = abs(du)
+    if s * z < 0.0:
+        z_new = _relax(z, s, w, alpha_d, c_towards, y_towards)
+        if s * z_new <= 0.0:
+            return z_new
+        q = -s * z / alpha_d  # the travel to zero at c = 0; log1p(c q) / c otherwise
+        x = c_towards * q
+        w = max(w - (math.log1p(x) / c_towards if x != 0.0 else q), 0.0)
+        z = 0.0
+    return _relax(z, s, w, alpha_d, c_away, y_away)
+
+
+@_inline
+def bouc_wen_half_and_whole(z: float, du: float, alpha_d: float, c_towards: float,
+                            c_away: float, y_towards: float,
+                            y_away: float) -> tuple[float, float]:
+    """`bouc_wen_step` of du / 2 and of du, from one exponential where both stay on one
+    branch: expm1(2 a) = expm1(a) (expm1(a) + 2)."""
+    if du > 0.0 or du < 0.0:
+        s = 1.0 if du > 0.0 else -1.0
+        towards = s * z < 0.0
+        c, y_inf = (c_towards, y_towards) if towards else (c_away, y_away)
+        if not (math.isinf(y_inf) or c == 0.0):
+            e_half = expm1(-0.5 * c * abs(du))
+            z_whole = _relaxed(z, s, y_inf, e_half * (e_half + 2.0))
+            if not towards or s * z_whole <= 0.0:
+                return _relaxed(z, s, y_inf, e_half), z_whole
+    return (bouc_wen_step(z, 0.5 * du, alpha_d, c_towards, c_away, y_towards, y_away),
+            bouc_wen_step(z, du, alpha_d, c_towards, c_away, y_towards, y_away))
+
+
+@_compiled
+def bouc_wen_path(u: np.ndarray, u0: np.ndarray, z0: np.ndarray, alpha_d: np.ndarray,
+                  c_towards: np.ndarray, c_away: np.ndarray, z: np.ndarray) -> None:
+    """z (joints x samples) after each voltage of u (joints x samples), from (u0, z0)."""
+    joints, n = u.shape
+    for j in range(joints):
+        ad, ct, ca = alpha_d[j], c_towards[j], c_away[j]
+        yt, ya = ad / ct, ad / ca
+        zj, before = z0[j], u0[j]
+        for i in range(n):
+            ui = u[j, i]
+            zj = bouc_wen_step(zj, ui - before, ad, ct, ca, yt, ya)
+            before = ui
+            z[j, i] = zj
+
+
+@_compiled
+def bouc_wen_trace(u: np.ndarray, u0: np.ndarray, z0: np.ndarray, x0: np.ndarray,
+                   v0: np.ndarray, alpha_d: np.ndarray, c_towards: np.ndarray,
+                   c_away: np.ndarray, kd: np.ndarray, k: np.ndarray, f_ext: np.ndarray,
+                   coefficients: np.ndarray, x: np.ndarray, v: np.ndarray,
+                   z: np.ndarray) -> None:
+    """x, v, z (joints x samples) of the stage driven by u (joints x samples), each sample
+    held for a step, from (u0, z0, x0, v0): sample i just after u_i is applied, before the
+    step that the force k (d u_i - z_i) + f_ext drives; coefficients: each joint's
+    (Phi, Gamma) row."""
+    joints, n = u.shape
+    for j in range(joints):
+        ad, ct, ca = alpha_d[j], c_towards[j], c_away[j]
+        yt, ya = ad / ct, ad / ca
+        p00, p01, p10, p11, g0, g1 = coefficients[j]
+        kdj, kj, fj = kd[j], k[j], f_ext[j]
+        zj, before, xj, vj = z0[j], u0[j], x0[j], v0[j]
+        for i in range(n):
+            ui = u[j, i]
+            zj = bouc_wen_step(zj, ui - before, ad, ct, ca, yt, ya)
+            before = ui
+            x[j, i], v[j, i], z[j, i] = xj, vj, zj
+            f = kdj * ui - kj * zj + fj
+            xj, vj = p00 * xj + p01 * vj + g0 * f, p10 * xj + p11 * vj + g1 * f
+
+
+@_compiled
+def sampled_response(u: np.ndarray, alpha_d: float, c_towards: float, c_away: float,
+                     kd: float, k: float, f_ext: float, phi: np.ndarray, held: np.ndarray,
+                     ramp: np.ndarray, bump: np.ndarray, linear: bool,
+                     x: np.ndarray) -> None:
+    """x at each sample of a voltage sampled on a grid, from rest in the equilibrium
+    under its first sample (reached from 0 V).
+
+    Held ('zoh'): the force of sample i acts over step i (held = Gamma). Linear: the
+    voltage is linear within a step, z exact at both ends and at mid-step, and the force
+    the parabola through them: its response is held, ramp and bump (the responses over a
+    step to a unit force, a ramp 0 -> 1 and the bump 4 s (1 - s))."""
+    yt, ya = alpha_d / c_towards, alpha_d / c_away
+    p00, p01, p10, p11 = phi[0], phi[1], phi[2], phi[3]
+    z = bouc_wen_step(0.0, u[0], alpha_d, c_towards, c_away, yt, ya)
+    f_first = kd * u[0] - k * z
+    x_first = (f_first + f_ext) / k
+    g = 0.0  # the force of the sample, from the first one's
+    xn, vn = 0.0, 0.0
+    x[0] = x_first
+    for i in range(u.size - 1):
+        du = u[i + 1] - u[i]
+        if linear:
+            z_mid, z_next = bouc_wen_half_and_whole(z, du, alpha_d, c_towards, c_away, yt, ya)
+        else:
+            z_next = bouc_wen_step(z, du, alpha_d, c_towards, c_away, yt, ya)
+        g_next = kd * u[i + 1] - k * z_next - f_first
+        if linear:
+            bow = -k * (z_mid - 0.5 * (z + z_next))
+            w0 = (held[0] - ramp[0]) * g + ramp[0] * g_next + bump[0] * bow
+            w1 = (held[1] - ramp[1]) * g + ramp[1] * g_next + bump[1] * bow
+        else:
+            w0, w1 = held[0] * g, held[1] * g
+        xn, vn = p00 * xn + p01 * vn + w0, p10 * xn + p11 * vn + w1
+        x[i + 1] = x_first + xn
+        z, g = z_next, g_next
+
+
+@_compiled
+def events_response(position: np.ndarray, voltage: np.ndarray, dt: float, m: float,
+                    b: float, k: float, kd: float, f_ext: float, alpha_d: float,
+                    c_towards: float, c_away: float, x: np.ndarray) -> None:
+    """x at each point of a grid of period dt, from rest at the first event, of voltages
+    applied at positions (in periods from the grid's point 0, non-decreasing) and held.
+
+    An event at a grid instant acts after that point: it starts the step there. A force
+    jump acts on its step for the time h left to the step's end, through Gamma(h); the
+    force held from the steps before, through Gamma(dt)."""
+    yt, ya = alpha_d / c_towards, alpha_d / c_away
+    c = zoh(m, b, k, dt)
+    part, last_h = c, dt
+    xn = vn = held = z = u_before = f_before = 0.0  # before the rest: no force
+    e = 0
+    x[0] = 0.0
+    for step in range(x.size - 1):
+        w0, w1 = c.g0 * held, c.g1 * held
+        while e < position.size and math.floor(position[e] + 1e-9) <= step:
+            z = bouc_wen_step(z, voltage[e] - u_before, alpha_d, c_towards, c_away, yt, ya)
+            u_before = voltage[e]
+            f = kd * u_before - k * z + f_ext
+            jump, f_before = f - f_before, f
+            h = min(max((step + 1 - position[e]) * dt, 0.0), dt)
+            if h != last_h:
+                part, last_h = zoh(m, b, k, h), h
+            w0 += part.g0 * jump
+            w1 += part.g1 * jump
+            held += jump
+            e += 1
+        xn, vn = c.p00 * xn + c.p01 * vn + w0, c.p10 * xn + c.p11 * vn + w1
+        x[step + 1] = xn
+
+
+@_compiled
+def replay(event_ns: np.ndarray, event_u: np.ndarray, rest: np.ndarray, times_ns: np.ndarray,
+           m: np.ndarray, b: np.ndarray, k: np.ndarray, kd: np.ndarray, f_ext: np.ndarray,
+           alpha_d: np.ndarray, c_towards: np.ndarray, c_away: np.ndarray,
+           x: np.ndarray, v: np.ndarray, z: np.ndarray, u: np.ndarray) -> None:
+    """The state (samples x joints) at each of times_ns, before what is stamped at the same
+    instant, of the joints driven by the voltages applied at event_ns (event 0 a rest)."""
+    joints = event_u.shape[1]
+    for j in range(joints):
+        ad, ct, ca = alpha_d[j], c_towards[j], c_away[j]
+        yt, ya = ad / ct, ad / ca
+        kj, kdj, fj = k[j], kd[j], f_ext[j]
+        t = event_ns[0]
+        xj = vj = zj = uj = 0.0
+        last_h, c = -1.0, zoh(m[j], b[j], kj, 1.0)
+        e = 0
+        for i in range(times_ns.size):
+            while True:
+                stop = times_ns[i]
+                if e < event_ns.size and event_ns[e] < stop:
+                    stop = event_ns[e]
+                h = (stop - t) * 1e-9
+                if h > 0.0:
+                    if h != last_h:
+                        c, last_h = zoh(m[j], b[j], kj, h), h
+                    f = kdj * uj - kj * zj + fj
+                    xj, vj = (c.p00 * xj + c.p01 * vj + c.g0 * f,
+                              c.p10 * xj + c.p11 * vj + c.g1 * f)
+                t = stop
+                if e == event_ns.size or event_ns[e] >= times_ns[i]:
+                    break
+                if rest[e]:
+                    xj = vj = zj = uj = 0.0
+                zj = bouc_wen_step(zj, event_u[e, j] - uj, ad, ct, ca, yt, ya)
+                uj = event_u[e, j]
+                e += 1
+            x[i, j], v[i, j], z[i, j], u[i, j] = xj, vj, zj, uj
+
+
+@_compiled
+def expm(a: np.ndarray) -> np.ndarray:
+    """exp(a) of a small square matrix: its Taylor series, summed until the next term is
+    below round-off of the sum, on a / 2^s with norm <= 1/2, squared s times."""
+    n = a.shape[0]
+    if not np.all(np.isfinite(a)):
+        raise ValueError('expm: the matrix is not finite')
+    norm = np.abs(a).sum(axis=0).max()
+    squarings = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.0 else 0
+    scaled = a / 2.0 ** squarings
+    out = np.eye(n)
+    term = np.eye(n)
+    order = 0
+    while True:  # the norm of term k is below 2^-k / k!: ends within 20 terms
+        order += 1
+        term = term @ scaled / order
+        out += term
+        if np.abs(term).max() <= 1e-17 * np.abs(out).max():
+            break
+    for _ in range(squarings):
+        out = out @ out
+    return out
