@@ -210,8 +210,9 @@ def test_csv_command_with_other_columns_and_units(tmp_path, recorded_10khz):
     ('nan', 'holds NaN or Inf'),
     ('backwards', 'time does not increase at sample 300 (0.299 then 0.299)'),
     ('short', 'too few to fit'), ('constant', 'the voltage is constant'),
-    ('text', 'is not three numbers'), ('columns', 'no column'),
+    ('text', 'is not 3 numbers'), ('columns', 'no column'),
     ('missing', 'no such file'), ('uneven', 'not on a uniform grid'),
+    ('one_late', 'not on a uniform grid (sample 250, at 0.2503 s'),
     ('huge_voltage', 'a voltage of 1e+308 V at sample 250, beyond 1e+06 V'),
     ('huge_displacement', 'a displacement of -2 m at sample 250, beyond 1 m')])
 def test_bad_csv_is_refused_in_one_line_with_exit_2(tmp_path, case, reason):
@@ -229,6 +230,8 @@ def test_bad_csv_is_refused_in_one_line_with_exit_2(tmp_path, case, reason):
         u[:] = 80.0
     elif case == 'uneven':
         t[100:] += 4e-4
+    elif case == 'one_late':  # beyond a clock's jitter: a sample taken late
+        t[250] += 3e-4
     elif case == 'huge_voltage':  # finite: it overflowed the fit into a traceback
         u[250] = 1e308
     elif case == 'huge_displacement':
@@ -243,6 +246,30 @@ def test_bad_csv_is_refused_in_one_line_with_exit_2(tmp_path, case, reason):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and reason in lines[0] and str(path) in lines[0], proc.stderr
     assert not (tmp_path / 'out').exists()
+
+
+def test_a_real_recording_s_jittered_clock_is_read_on_its_least_squares_grid():
+    """The real stage's timestamps (a 0.2 ms grid, about 1e-8 s of jitter) were refused:
+    the grid came from the first interval, and sample 4999 sat 0.5 of it off."""
+    record = read_csv(REPO / 'test' / 'data' / 'real_stage_train.csv')
+    t = np.loadtxt(REPO / 'test' / 'data' / 'real_stage_train.csv', delimiter=',',
+                   skiprows=1, usecols=0)
+    assert record.excitation.dt_s == pytest.approx(2e-4, rel=1e-8)
+    assert np.max(np.abs(record.time_s - (t - t[0]))) < 1e-7
+    assert record.voltage.size == 30_000
+
+
+@pytest.mark.parametrize('jitter', [0.0, 0.09])
+def test_a_grid_with_jitter_up_to_a_tenth_of_a_period_is_fitted_to_all_samples(
+        tmp_path, recorded_10khz, jitter):
+    """Every sample's time off its grid by up to 0.09 of a period, and the grid's origin
+    and period not round: the period is found to far better than the jitter."""
+    _, (t, u, x) = recorded_10khz
+    dt = 5.0 * (t[1] - t[0]) * (1.0 + 3e-7)
+    n = t[::5].size
+    noisy = 0.37 + np.arange(n) * dt + jitter * dt * np.random.default_rng(2).uniform(-1, 1, n)
+    record = read_csv(write_csv(tmp_path / 'in.csv', noisy, u[::5], x[::5]))
+    assert record.excitation.dt_s == pytest.approx(dt, rel=max(jitter, 1e-9) * 1e-4)
 
 
 def test_an_output_that_exists_is_not_overwritten(tmp_path, recorded_10khz):

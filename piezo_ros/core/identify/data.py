@@ -25,28 +25,38 @@ MIN_SAMPLES = 100
 # finite but absurd samples (1e308 V) overflow the fit's sums: a piezo drive and its stroke
 # live far inside these (the stage refuses position targets beyond 1 m too)
 VOLTS_MAX = 1e6
-GRID_TOLERANCE = 1e-3  # of a sample period: how far a sample time may sit off its grid
+GRID_TOLERANCE = 0.1  # of a sample period: how far a sample time may sit off its grid
 
 
 class InputError(ValueError):
     """A recording that cannot be fitted; the message names the file and the reason."""
 
 
-def _check_grid(where: str, t: np.ndarray) -> tuple[float, np.ndarray]:
-    """The sample period and each sample's index on a uniform grid (gaps allowed)."""
+def check_grid(where: str, t: np.ndarray) -> tuple[float, np.ndarray]:
+    """The sample period and each sample's index on a uniform grid (gaps allowed), the grid
+    fitted to every sample by least squares: a data recorder's clock jitters.
+
+    Each interval is a whole number of periods of the median interval (a jitter of up to
+    GRID_TOLERANCE of a period moves an interval by at most twice that); the line
+    t = t0 + dt i through all samples then gives the period."""
     steps = np.diff(t)
     if np.any(steps <= 0.0):
         i = int(np.flatnonzero(steps <= 0.0)[0])
         raise InputError(f'{where}: time does not increase at sample {i + 1} '
                          f'({t[i]:.9g} then {t[i + 1]:.9g})')
-    dt = float(np.min(steps))
-    index = np.round((t - t[0]) / dt)
-    off = np.abs((t - t[0]) / dt - index)
-    if off.max() > GRID_TOLERANCE:
-        i = int(np.argmax(off))
-        raise InputError(f'{where}: the samples are not on a uniform grid (sample {i} is '
-                         f'{off[i]:.3g} of a period off); resample it first')
-    return dt, index.astype(np.int64)
+    index = np.concatenate([[0], np.cumsum(np.round(steps / np.median(steps)))])
+    index = index.astype(np.int64)
+    slope, _ = np.polyfit(index.astype(float), t - t[0], 1)
+    # the residuals as fractions of a period (the intercept removed by the fit's mean)
+    off = (t - t[0]) / slope - index
+    off -= np.mean(off)
+    if np.abs(off).max() > GRID_TOLERANCE:
+        i = int(np.argmax(np.abs(off)))
+        raise InputError(f'{where}: the samples are not on a uniform grid (sample {i}, at '
+                         f'{t[i]:.9g} s, is {abs(off[i]):.3g} of a period of {slope:.6g} s '
+                         f'off the grid fitted to all; up to {GRID_TOLERANCE:g} is taken as '
+                         'jitter); resample it first')
+    return float(slope), index
 
 
 def _check_signal(where: str, u: np.ndarray, x: np.ndarray) -> None:
@@ -85,6 +95,25 @@ def read_csv(path: str | Path, columns: Sequence[str] = COLUMNS, hold: str = 'li
         if unit not in UNITS[kind]:
             raise InputError(f'{kind} unit must be one of {", ".join(UNITS[kind])}, '
                              f'got {unit!r}')
+    data = read_columns(path, columns)
+    t = data[:, 0] * UNITS['time'][units['time']]
+    u = data[:, 1] * UNITS['voltage'][units['voltage']]
+    x = data[:, 2] * UNITS['displacement'][units['displacement']]
+    _check_signal(str(path), u, x)
+    dt, index = check_grid(str(path), t)
+    if np.any(np.diff(index) != 1):
+        raise InputError(f'{path}: samples are missing (a gap after sample '
+                         f'{int(np.flatnonzero(np.diff(index) != 1)[0])}); resample it first')
+    return Record(path.name, Sampled(u, dt, hold), x, index * dt, u)
+
+
+def read_columns(path: Path, columns: Sequence[str]) -> np.ndarray:
+    """The named columns of a CSV file with a header row, as floats (rows x columns).
+
+    Raises:
+        InputError: If the file is missing or damaged, a column is missing, or a value is
+            not a finite number.
+    """
     try:
         with open(path, newline='') as stream:
             rows = list(csv.reader(stream))
@@ -98,26 +127,18 @@ def read_csv(path: str | Path, columns: Sequence[str] = COLUMNS, hold: str = 'li
         raise InputError(f'{path}: no column {", ".join(missing)} in the header '
                          f'({", ".join(header)}); name them with --columns')
     cols = [header.index(c) for c in columns]
-    data = np.empty((len(rows) - 1, 3))
+    data = np.empty((len(rows) - 1, len(cols)))
     for line, row in enumerate(rows[1:], start=2):
         try:
             data[line - 2] = [float(row[c]) for c in cols]
         except (ValueError, IndexError):
-            raise InputError(f'{path}: line {line} is not three numbers in the named '
+            raise InputError(f'{path}: line {line} is not {len(cols)} numbers in the named '
                              f'columns: {",".join(row)[:80]!r}') from None
     bad = ~np.all(np.isfinite(data), axis=1)
     if bad.any():
         raise InputError(f'{path}: line {int(np.flatnonzero(bad)[0]) + 2} holds NaN or Inf '
                          f'({int(bad.sum())} such rows)')
-    t = data[:, 0] * UNITS['time'][units['time']]
-    u = data[:, 1] * UNITS['voltage'][units['voltage']]
-    x = data[:, 2] * UNITS['displacement'][units['displacement']]
-    _check_signal(str(path), u, x)
-    dt, index = _check_grid(str(path), t)
-    if np.any(np.diff(index) != 1):
-        raise InputError(f'{path}: samples are missing (a gap after sample '
-                         f'{int(np.flatnonzero(np.diff(index) != 1)[0])}); resample it first')
-    return Record(path.name, Sampled(u, dt, hold), x, t - t[0], u)
+    return data
 
 
 def read_bag(path: str | Path, joint: str | None = None,
@@ -146,7 +167,7 @@ def read_bag(path: str | Path, joint: str | None = None,
         warn(f'{path}: the recorder counted {states.lost} joint_states samples sent and never '
              'received; fitting the samples it has')
     t_ns = states.stamps_ns
-    dt, index = _check_grid(f'{path} joint_states', (t_ns - t_ns[0]) * 1e-9)
+    dt, index = check_grid(f'{path} joint_states', (t_ns - t_ns[0]) * 1e-9)
     events = _events(path, states, warn)
     out = []
     for j, name in enumerate(joints):
