@@ -33,6 +33,7 @@ setup(
             'piezo_experiment = piezo_ros.cli.experiment:main',
             'piezo_report = piezo_ros.cli.report:main',
             'piezo_identify = piezo_ros.cli.identify:main',
+            'piezo_simulate = piezo_ros.cli.simulate:main',
         ],
         'pytest11': ['piezo_ros = piezo_ros.testing'],
     },
