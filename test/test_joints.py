@@ -264,3 +264,33 @@ def test_replay_of_the_runner_s_timeline_gives_its_states():
     np.testing.assert_allclose(got, states, rtol=0, atol=1e-13 * np.max(np.abs(states)))
     with pytest.raises(ParameterError, match='no return to rest'):
         replay(JOINTS, [e for e in events if not e.rest], np.array(samples))
+
+
+def test_a_stage_of_many_joints_steps_as_each_joint_alone():
+    """From COMPILED_FROM joints on, apply and advance run in compiled loops: each joint's
+    states over new voltages, held steps and partial steps are its one-joint stage's (the
+    closed forms on floats) to round-off, with mechanics, hysteresis and f_ext per joint."""
+    from piezo_ros.core.model.stage import COMPILED_FROM
+    n = COMPILED_FROM + 6
+    rng = np.random.default_rng(11)
+    params = [StageParams(alpha=float(rng.uniform(0.3, 0.45)), beta=0.03 + 0.02 * (j % 3),
+                          gamma=float(rng.uniform(-0.02, 0.02)), k=2.5e5 + 1e3 * (j % 7),
+                          f_ext=0.5 * (j % 2)) for j in range(n)]
+    many = PiezoStage(params, 1e-3)
+    alone = [PiezoStage(p, 1e-3) for p in params]
+    for i, row in enumerate(rng.uniform(-20.0, 120.0, (200, n))):
+        many.apply(row)
+        for stage, value in zip(alone, row.tolist()):
+            stage.apply(value)
+        if i % 3 == 0:
+            many.advance_by(3.3e-4)
+            for stage in alone:
+                stage.advance_by(3.3e-4)
+        else:
+            many.advance(2 if i % 3 == 1 else 1)
+            for stage in alone:
+                stage.advance(2 if i % 3 == 1 else 1)
+    for field in 'xvz':
+        want = np.array([getattr(stage, field).item() for stage in alone])
+        scale = np.max(np.abs(want))
+        assert np.max(np.abs(getattr(many, field) - want)) <= 1e-12 * scale, field

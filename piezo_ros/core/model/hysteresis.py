@@ -104,6 +104,7 @@ class BoucWen:
         alpha_d: alpha d of each joint [m/V].
         c_towards: beta - gamma, the decay rate while z moves towards zero [1/V].
         c_away: beta + gamma, the decay rate while z moves away from zero [1/V].
+        y_towards, y_away: alpha d over each (inf where it is 0).
     """
 
     def __init__(self, alpha_d: Sequence[float], beta: Sequence[float],
@@ -117,6 +118,7 @@ class BoucWen:
         self._fast = bool((self.c_towards > 0.0).all() and (self.c_away > 0.0).all()
                           and np.isfinite(self._y_inf_towards).all()
                           and np.isfinite(self._y_inf_away).all())
+        self.y_towards, self.y_away = self._y_inf_towards, self._y_inf_away
         self._minus_c_away, self._minus_c_towards = -self.c_away, -self.c_towards
         self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: cheaper than of 1.0
         self._beta, self._gamma = beta, gamma

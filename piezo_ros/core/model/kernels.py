@@ -120,6 +120,28 @@ def bouc_wen_half_and_whole(z: float, du: float, alpha_d: float, c_towards: floa
 
 
 @_compiled
+def bouc_wen_update(z: np.ndarray, du: np.ndarray, alpha_d: np.ndarray,
+                    c_towards: np.ndarray, c_away: np.ndarray, y_towards: np.ndarray,
+                    y_away: np.ndarray) -> None:
+    """z of each joint, in place, after its voltage changes by du (a stage of many joints:
+    one call for all, where numpy would make a dozen passes)."""
+    for j in range(z.size):
+        z[j] = bouc_wen_step(z[j], du[j], alpha_d[j], c_towards[j], c_away[j], y_towards[j],
+                             y_away[j])
+
+
+@_compiled
+def held_step(x: np.ndarray, v: np.ndarray, u: np.ndarray, z: np.ndarray, kd: np.ndarray,
+              k: np.ndarray, f_ext: np.ndarray, coefficients: np.ndarray) -> None:
+    """x, v of each joint, in place, after one step with u and z held (coefficients: each
+    joint's (Phi, Gamma) row)."""
+    for j in range(x.size):
+        p00, p01, p10, p11, g0, g1 = coefficients[j]
+        f = kd[j] * u[j] - k[j] * z[j] + f_ext[j]
+        x[j], v[j] = p00 * x[j] + p01 * v[j] + g0 * f, p10 * x[j] + p11 * v[j] + g1 * f
+
+
+@_compiled
 def bouc_wen_path(u: np.ndarray, u0: np.ndarray, z0: np.ndarray, alpha_d: np.ndarray,
                   c_towards: np.ndarray, c_away: np.ndarray, z: np.ndarray) -> None:
     """z (joints x samples) after each voltage of u (joints x samples), from (u0, z0)."""

@@ -15,6 +15,9 @@ from piezo_ros.core.model.params import ParameterError, StageParams, finite
 from piezo_ros.core.model.trace import joint_major
 
 Joints = StageParams | Sequence[StageParams]
+# joints from which a stage steps in compiled loops: below, numpy's passes cost less than
+# numba's import at start-up
+COMPILED_FROM = 64
 _TABLE1 = (StageParams(),)  # frozen: one for every stage that takes the defaults
 
 
@@ -132,11 +135,13 @@ class PiezoStage:
             self._zohs = JointZoh(m, b, k)
             self._hysteresis = BoucWen(alpha * d, beta, gamma)
             self._update_one = self._hysteresis.update_one
+            self._kernels = _kernels() if len(joints) >= COMPILED_FROM else None
             # a sum of voltages that cannot overflow, nor leave the normal range above 2e-37 V
             self._scaled = np.full(len(joints), 2.0 ** -900)
         self._dt = self._dt if dt is None else _check_dt(dt)
         self._zoh = self._zohs.at(self._dt)
         self._step_matrix = _step_matrix(self._zoh)
+        self._table = _table(self._zoh, self.joints)
 
     def apply(self, u: ArrayLike) -> None:
         """Apply voltages u [V] (one per joint, or one for all) from now on; z follows exactly.
@@ -158,7 +163,12 @@ class PiezoStage:
             bad = np.flatnonzero(~np.isfinite(u))
             raise ParameterError(f'voltages must be finite: {u[bad[0]]} at index {bad[0]} '
                                  f'({bad.size} such)')
-        self.z = self._hysteresis.update(self.z, u - self.u)
+        if self._kernels is not None:
+            h = self._hysteresis
+            self._kernels.bouc_wen_update(self.z, u - self.u, h.alpha_d, h.c_towards, h.c_away,
+                                          h.y_towards, h.y_away)
+        else:
+            self.z = self._hysteresis.update(self.z, u - self.u)
         self.u = u
 
     def advance(self, steps: int = 1) -> None:
@@ -204,6 +214,11 @@ class PiezoStage:
         if self._one:  # one joint: plain floats, cheaper than numpy on 1-element arrays
             self._advance_one(c, self.u.item(), self._hysteresis.output(self.z).item())
             return
+        if self._kernels is not None:
+            self._kernels.held_step(self.x, self.v, self.u, self._hysteresis.output(self.z),
+                                    self._kd, self._k, self._f,
+                                    self._table if c is self._zoh else _table(c, self.joints))
+            return
         s, after = self._s, np.empty(self._s.shape)  # after[2]: room for k z, then the next f
         f = np.multiply(self._kd, self.u, out=s[2])
         f -= np.multiply(self._k, self._hysteresis.output(self.z), out=after[2])
@@ -224,12 +239,10 @@ class PiezoStage:
 
         u_rows = np.ascontiguousarray(joint_major(u))
         x, v, z = (np.empty(u_rows.shape) for _ in range(3))
-        coefficients = np.empty((self.joints, 6))
-        coefficients[:] = np.array(self._zoh).T  # floats shared, or one column per joint
         h = self._hysteresis
         kernels.bouc_wen_trace(u_rows, self.u.copy(), self.z.copy(), self.x.copy(),
                                self.v.copy(), h.alpha_d, h.c_towards, h.c_away, self._kd,
-                               self._k, self._f, coefficients, x, v, z)
+                               self._k, self._f, self._table, x, v, z)
         return x.T, v.T, z.T
 
     def step(self, u: ArrayLike) -> np.ndarray:
@@ -302,6 +315,24 @@ def simulate(voltage: ArrayLike, dt: float, params: Joints | None = None,
     time *= dt
     return SimulationResult(time, np.array(u2).reshape(shape),
                             x.reshape(shape), v.reshape(shape), z.reshape(shape))
+
+
+def _kernels():
+    """The compiled kernels of a stage of many joints, imported and loaded (or compiled)
+    here, at its configuration: numba's import and the kernels' first calls are paid by
+    such a stage's start, not by its first tick."""
+    from piezo_ros.core.model import kernels
+    one = np.ones(1)
+    kernels.bouc_wen_update(np.zeros(1), one, one, one, one, one, one)
+    kernels.held_step(np.zeros(1), np.zeros(1), one, one, one, one, one, np.ones((1, 6)))
+    return kernels
+
+
+def _table(c: Zoh, joints: int) -> np.ndarray:
+    """(Phi, Gamma) of each joint as rows, from coefficients shared or per joint."""
+    table = np.empty((joints, 6))
+    table[:] = np.array(c).T
+    return table
 
 
 def _step_matrix(c: Zoh) -> np.ndarray | None:
