@@ -70,6 +70,12 @@ def _rate(excitation, runs: int = 20) -> float:
     return n / best
 
 
+def _timed_exp(u: np.ndarray) -> float:
+    start = time.perf_counter()
+    np.exp(u)
+    return time.perf_counter() - start
+
+
 def simulator(u: np.ndarray, dt: float) -> None:
     """The identification simulator's throughput on the 10 kHz recording's input."""
     t_ns = np.round(np.arange(u.size) * dt * 1e9).astype(np.int64)
@@ -77,16 +83,22 @@ def simulator(u: np.ndarray, dt: float) -> None:
     events = Events(np.concatenate([[0.0], (t_ns + int(0.3 * dt * 1e9)) * 1e-9]),
                     np.concatenate([[0.0], u]), 0.0, dt, np.arange(u.size))
     rows = []
+    exp_pass = min(_timed_exp(u) for _ in range(20)) / u.size
     for name, excitation in (('sampled, linear hold', Sampled(u, dt)),
                              ('sampled, held (zoh)', Sampled(u, dt, 'zoh')),
                              ('events at arbitrary instants', events)):
         rate = _rate(excitation)
-        rows.append([name, u.size, f'{rate:.3g}', '>= 1e8', 'yes' if rate >= 1e8 else 'NO'])
+        rows.append([name, u.size, f'{rate:.3g}', f'{1e9 / rate:.2f}',
+                     f'{exp_pass * 1e9:.2f}', f'{1.0 / (rate * exp_pass):.2f}',
+                     'yes' if rate >= 1e8 else 'NO'])
     write_table('identification_simulator', 'Identification simulator throughput',
-                ['input', 'samples', 'samples/s', 'target', 'met'], rows,
+                ['input', 'samples', 'samples/s', 'ns/sample', 'np.exp pass [ns/element]',
+                 'simulator / np.exp', '>= 1e8 samples/s'], rows,
                 'displacement() of one parameter set over the 10 kHz recording of the next '
                 'table (5 triangles), best of 20, compiled; what each of a fit\'s thousands '
-                'of simulations costs.')
+                'of simulations costs; np.exp: one pass over as many elements, in the same '
+                'run. Target >= 1e8 samples/s, set where an np.exp pass cost 1.2 ns (AVX-512): '
+                'about 8 np.exp passes per sample.')
 
 
 def main() -> None:

@@ -64,7 +64,7 @@ def expm1(x: float) -> float:
 @_inline
 def _relax(z: float, s: float, w: float, alpha_d: float, c: float, y_inf: float) -> float:
     """z after a travel w in direction s on one branch: y = s z relaxes towards
-    y_inf = alpha d / c, y (1 + e) - y_inf e with e = expm1(-c w); dy/dw = alpha d where
+    y_inf = alpha d / c, y + (y - y_inf) e with e = expm1(-c w); dy/dw = alpha d where
     c is 0 (or so small that y_inf overflows, and c w is below round-off)."""
     if math.isinf(y_inf) or c == 0.0:
         return z + s * alpha_d * w
@@ -73,8 +73,8 @@ def _relax(z: float, s: float, w: float, alpha_d: float, c: float, y_inf: float)
 
 @_inline
 def _relaxed(z: float, s: float, y_inf: float, e: float) -> float:
-    """`_relax` given e = expm1(-c w)."""
-    return z * (1.0 + e) - s * y_inf * e
+    """`_relax` given e = expm1(-c w): z + (z - s y_inf) e."""
+    return z + (z - s * y_inf) * e
 
 
 @_inline
