@@ -2,7 +2,8 @@
 
 Along a monotone voltage path the quasi-static output y(u) = d u - z(u) has slope
 d - dz/du, and with |z| within its bound alpha d / (beta + gamma) the slope lies in
-[d (1 - 2 alpha beta / (beta + gamma)), d] (../shared/DESIGN.md section 5). So where
+[d (1 - 2 alpha beta / (beta + gamma)), d] (by eq 12, dz/du = alpha d - beta s z - gamma |z|
+lies in [0, 2 alpha beta d / (beta + gamma)] there). So where
 2 alpha beta / (beta + gamma) < 1 each step's voltage is the unique root of a strictly
 increasing scalar function that the slope bounds bracket; a Newton step safeguarded by
 bisection finds it to round-off, joint by joint and vectorised over joints.
