@@ -3,8 +3,8 @@ std_msgs/Float64MultiArray both ways, std_msgs/Float64 read, rosgraph_msgs/Clock
 diagnostic_msgs/DiagnosticArray written.
 
 The stage publishes these bytes (rclpy's `publish` takes serialized bytes) instead of a
-message object: rclpy converts a JointState field by field on every publish, about 7 us
-for one joint and 90 us for 1000 here, where filling a fixed layout costs about 1 us. The
+message object: rclpy converts a JointState field by field on every publish, where filling
+a fixed layout is a few copies (docs/benchmarks.md has the node's costs). The
 nodes take their commands and feedback as bytes for the same reason, and so that bytes
 that are no message are refused and counted (rclpy drops them without a word). The bag
 reader decodes recordings with the same layout rules; decoding takes either byte order.
@@ -39,7 +39,7 @@ def _string(text: str, size: int) -> bytes:
 
 def float64_multi_array(values: np.ndarray) -> bytes:
     """A serialized std_msgs/Float64MultiArray with an empty layout and these values (the
-    forward_command_controller convention), 2x cheaper to publish than the message."""
+    forward_command_controller convention), cheaper to publish than the message."""
     n = len(values)
     # layout.dim (0 elements), layout.data_offset, the data's count, 8-byte alignment
     return ENCAPSULATION_LE + struct.pack('<III', 0, 0, n) + (
@@ -130,7 +130,7 @@ def decode_joint_state(data: bytes) -> tuple[int, list[str], list[np.ndarray]]:
 
 
 class JointStateDecoder:
-    """`decode_joint_state` for a stream of one publisher's messages, 3x faster: a message
+    """`decode_joint_state` for a stream of one publisher's messages, faster: a message
     with the last one's bytes from the frame_id to the first array and the same array
     sizes has its layout, so only the stamp and the arrays are read."""
 

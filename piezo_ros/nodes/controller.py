@@ -227,7 +227,7 @@ def _unfit(joints: list[str], values: np.ndarray, field: str) -> str:
     if values.size != len(joints):
         return f'{values.size} {field} value(s) for {len(joints)} joint(s)'
     if not (math.isfinite(values.item()) if values.size == 1 else np.isfinite(values).all()):
-        return f'a non-finite {field}'  # (one joint: a float's check, 40x cheaper)
+        return f'a non-finite {field}'  # (one joint: a float's check, cheaper than numpy's)
     return ''
 
 

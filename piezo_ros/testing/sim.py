@@ -357,9 +357,8 @@ def _timer_slack(ns: int) -> int:
     """Set this thread's timer slack (Linux); the one it had.
 
     The executor's spin with a zero timeout ends in a timed wait on a condition variable,
-    and the kernel may extend any timed wait by the thread's slack, 50 us by default: an
-    empty spin took 62-81 us here, 13 us with 1 ns of slack. A step spins two or three
-    times."""
+    and the kernel may extend any timed wait by the thread's slack (50 us by default), which
+    then dominates an empty spin. A step spins two or three times."""
     libc = ctypes.CDLL(None)
     old = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
     libc.prctl(PR_SET_TIMERSLACK, ns, 0, 0, 0)

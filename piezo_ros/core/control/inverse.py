@@ -165,8 +165,8 @@ class InverseHysteresis:
         self.u[0] = u
 
     def _per_joint(self, values) -> np.ndarray:
-        """values as one per joint (one for all is spread; broadcast_to costs 3 us, so only
-        then)."""
+        """values as one per joint (one for all is spread, only then: broadcast_to costs
+        more than the arithmetic of a tick)."""
         values = np.asarray(values, float)
         if not (math.isfinite(values.item()) if values.size == 1 else np.isfinite(values).all()):
             raise ParameterError(f"the inverse's values must be finite, got {values.tolist()}")

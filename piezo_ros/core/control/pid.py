@@ -103,7 +103,7 @@ class Pid:
             raise ParameterError(_NOT_FINITE)
         self._derivative = derivative
         self._last_measurement = np.array(measurement, float)
-        # np.clip costs 3x np.minimum of np.maximum
+        # np.minimum of np.maximum: cheaper than np.clip
         u = np.minimum(np.maximum(raw, self.voltage_min), self.voltage_max)
         if math.isfinite(g.slew_v_per_s):
             step = g.slew_v_per_s * dt_s

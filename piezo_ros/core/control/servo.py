@@ -158,7 +158,7 @@ class Servo:
         lo += self._offset
         hi = self.inverse.output(self.voltage_max)
         hi += self._offset
-        clamped = np.minimum(np.maximum(target, lo), hi)  # np.clip and array_equal: 3x slower
+        clamped = np.minimum(np.maximum(target, lo), hi)  # cheaper than np.clip, array_equal
         if (clamped != target).any():
             self.targets_clamped += 1
         return clamped

@@ -162,7 +162,7 @@ class BoucWen:
         s = np.copysign(self._ones, du)  # w = 0 leaves y = s z, and s * y = z, exactly
         y = s * z
         towards = y < 0.0
-        moving_towards = np.count_nonzero(towards)  # 3x cheaper than any()
+        moving_towards = np.count_nonzero(towards)  # cheaper than any(), and a count
         if moving_towards in (0, towards.size):  # every joint on one branch: no np.where
             if moving_towards:
                 decay, y_new = self._minus_c_towards * np.abs(du), self._y_inf_towards - y
@@ -214,5 +214,6 @@ class BoucWen:
 
 
 def _spread(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """a broadcast to shape; a itself where it has that shape (broadcast_to costs 3 us)."""
+    """a broadcast to shape; a itself where it has that shape (broadcast_to costs more
+    than a tick's arithmetic)."""
     return a if a.shape == shape else np.broadcast_to(a, shape)
