@@ -59,10 +59,7 @@ def _input(path: Path, columns: list[str]) -> tuple[np.ndarray, np.ndarray, floa
     if beyond.size:
         raise InputError(f'{path}: a voltage of {u[beyond[0]]:g} V at sample {beyond[0]}, '
                          f'beyond {VOLTS_MAX:g} V; is its unit right?')
-    dt, index = check_grid(str(path), t)
-    if np.any(np.diff(index) != 1):
-        raise InputError(f'{path}: samples are missing (a gap after sample '
-                         f'{int(np.flatnonzero(np.diff(index) != 1)[0])}); resample it first')
+    dt, _ = check_grid(str(path), t, gaps=False)
     return t, u, dt
 
 

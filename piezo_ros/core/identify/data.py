@@ -32,9 +32,10 @@ class InputError(ValueError):
     """A recording that cannot be fitted; the message names the file and the reason."""
 
 
-def check_grid(where: str, t: np.ndarray) -> tuple[float, np.ndarray]:
-    """The sample period and each sample's index on a uniform grid (gaps allowed), the grid
-    fitted to every sample by least squares: a data recorder's clock jitters.
+def check_grid(where: str, t: np.ndarray, gaps: bool = True) -> tuple[float, np.ndarray]:
+    """The sample period and each sample's index on a uniform grid (with gaps where gaps is
+    true, else refused), the grid fitted to every sample by least squares: a data
+    recorder's clock jitters.
 
     Each interval is a whole number of periods of the median interval (a jitter of up to
     GRID_TOLERANCE of a period moves an interval by at most twice that); the line
@@ -46,17 +47,20 @@ def check_grid(where: str, t: np.ndarray) -> tuple[float, np.ndarray]:
                          f'({t[i]:.9g} then {t[i + 1]:.9g})')
     index = np.concatenate([[0], np.cumsum(np.round(steps / np.median(steps)))])
     index = index.astype(np.int64)
-    slope, _ = np.polyfit(index.astype(float), t - t[0], 1)
+    period, _ = np.polyfit(index.astype(float), t - t[0], 1)
     # the residuals as fractions of a period (the intercept removed by the fit's mean)
-    off = (t - t[0]) / slope - index
+    off = (t - t[0]) / period - index
     off -= np.mean(off)
     if np.abs(off).max() > GRID_TOLERANCE:
         i = int(np.argmax(np.abs(off)))
         raise InputError(f'{where}: the samples are not on a uniform grid (sample {i}, at '
-                         f'{t[i]:.9g} s, is {abs(off[i]):.3g} of a period of {slope:.6g} s '
+                         f'{t[i]:.9g} s, is {abs(off[i]):.3g} of a period of {period:.6g} s '
                          f'off the grid fitted to all; up to {GRID_TOLERANCE:g} is taken as '
                          'jitter); resample it first')
-    return float(slope), index
+    if not gaps and np.any(np.diff(index) != 1):
+        raise InputError(f'{where}: samples are missing (a gap after sample '
+                         f'{int(np.flatnonzero(np.diff(index) != 1)[0])}); resample it first')
+    return float(period), index
 
 
 def _check_signal(where: str, u: np.ndarray, x: np.ndarray) -> None:
@@ -100,10 +104,7 @@ def read_csv(path: str | Path, columns: Sequence[str] = COLUMNS, hold: str = 'li
     u = data[:, 1] * UNITS['voltage'][units['voltage']]
     x = data[:, 2] * UNITS['displacement'][units['displacement']]
     _check_signal(str(path), u, x)
-    dt, index = check_grid(str(path), t)
-    if np.any(np.diff(index) != 1):
-        raise InputError(f'{path}: samples are missing (a gap after sample '
-                         f'{int(np.flatnonzero(np.diff(index) != 1)[0])}); resample it first')
+    dt, index = check_grid(str(path), t, gaps=False)
     return Record(path.name, Sampled(u, dt, hold), x, index * dt, u)
 
 

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -283,6 +284,18 @@ def fit(records: Sequence[Record], mass: float = StageParams().m,
     Raises:
         FitError: If a name to hold is unknown, or the solver does not converge.
     """
+    with one_blas_thread():
+        return _fit(records, mass, fixed, progress)
+
+
+@lru_cache(maxsize=1)
+def _pool() -> ThreadPoolExecutor:
+    """The threads that run a Jacobian's simulations, one per core, made once."""
+    return ThreadPoolExecutor(os.cpu_count() or 1)
+
+
+def _fit(records: Sequence[Record], mass: float, fixed: dict[str, float] | None,
+         progress: Callable[[int, float], None] | None) -> Fit:
     started = time.perf_counter()
     fixed = dict(fixed or {})
     unknown = set(fixed) - set(FITTED)
@@ -323,57 +336,56 @@ def fit(records: Sequence[Record], mass: float = StageParams().m,
             up[i] = min(theta[i] + h, high[i])
             down[i] = max(theta[i] - h, low[i])
             points += [up, down]
-        x = list(pool.map(model, points))
+        x = list(_pool().map(model, points))
         return np.stack([(x[2 * i] - x[2 * i + 1]) / (points[2 * i][i] - points[2 * i + 1][i])
                          for i in range(theta.size)], 1)
 
     start = seed(records, mass, fixed)
-    with ThreadPoolExecutor(os.cpu_count() or 1) as pool, one_blas_thread():
-        evaluations = 0
-        if 'b/m' in coords.names:
-            # first with the fast pole held at the seed's: slow data hardly see it, and from a
-            # rough start the solver could trade it for the others and drift off to b/m -> inf
-            coords = _Coordinates(mass, fixed, math.log(start.b / start.m))
-            result = _solve(residual, jacobian, coords, coords.theta(start), 1e-8)
-            evaluations += result.nfev
-            start = coords.physical(result.x)
-            coords = _Coordinates(mass, fixed)
-        result = _solve(residual, jacobian, coords, coords.theta(start), TOLERANCE)
+    evaluations = 0
+    if 'b/m' in coords.names:
+        # first with the fast pole held at the seed's: slow data hardly see it, and from a
+        # rough start the solver could trade it for the others and drift off to b/m -> inf
+        coords = _Coordinates(mass, fixed, math.log(start.b / start.m))
+        result = _solve(residual, jacobian, coords, coords.theta(start), 1e-8)
         evaluations += result.nfev
-        best = coords.physical(result.x)
-        dof = max(measured.size - result.x.size, 1)
-        noise = math.sqrt(2.0 * result.cost / dof)
-        jac = jacobian(result.x)
-        iteration[0] -= 1
-        try:
-            cov_theta = np.linalg.inv(jac.T @ jac) * noise ** 2
-        except np.linalg.LinAlgError as exc:
-            raise FitError('the data do not determine the parameters (singular Jacobian): '
-                           'hold some with --fix or excite more') from exc
-        names = coords.free_physical()
-        # the physical parameters' sensitivity to theta, by central differences of the map
-        dp = np.empty((len(names), result.x.size))
-        for i in range(result.x.size):
-            h = 1e-7 * max(1.0, abs(result.x[i]))
-            up, down = result.x.copy(), result.x.copy()
-            up[i] += h
-            down[i] -= h
-            dp[:, i] = (_vector(coords.physical(up), names)
-                        - _vector(coords.physical(down), names)) / (2 * h)
-        cov = dp @ cov_theta @ dp.T
-        sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        corr = cov / np.outer(np.where(sigma > 0, sigma, 1.0), np.where(sigma > 0, sigma, 1.0))
-        rms, offset = {}, 0
-        final = (model(result.x) - measured) / UM
-        for r in records:
-            part = final[offset:offset + r.displacement.size]
-            offset += r.displacement.size
-            rms[r.name] = 100.0 * float(np.sqrt(np.mean(part ** 2))) / max(r.range_m, 1e-300)
-        return Fit(best, dict(zip(names, sigma.tolist())),
-                   {(a, b): float(corr[i, j]) for i, a in enumerate(names)
-                    for j, b in enumerate(names) if i < j},
-                   tuple(names), rms, iteration[0], int(evaluations),
-                   time.perf_counter() - started, result.message, noise / UM, start)
+        start = coords.physical(result.x)
+        coords = _Coordinates(mass, fixed)
+    result = _solve(residual, jacobian, coords, coords.theta(start), TOLERANCE)
+    evaluations += result.nfev
+    best = coords.physical(result.x)
+    dof = max(measured.size - result.x.size, 1)
+    noise = math.sqrt(2.0 * result.cost / dof)
+    jac = jacobian(result.x)
+    iteration[0] -= 1
+    try:
+        cov_theta = np.linalg.inv(jac.T @ jac) * noise ** 2
+    except np.linalg.LinAlgError as exc:
+        raise FitError('the data do not determine the parameters (singular Jacobian): '
+                       'hold some with --fix or excite more') from exc
+    names = coords.free_physical()
+    # the physical parameters' sensitivity to theta, by central differences of the map
+    dp = np.empty((len(names), result.x.size))
+    for i in range(result.x.size):
+        h = 1e-7 * max(1.0, abs(result.x[i]))
+        up, down = result.x.copy(), result.x.copy()
+        up[i] += h
+        down[i] -= h
+        dp[:, i] = (_vector(coords.physical(up), names)
+                    - _vector(coords.physical(down), names)) / (2 * h)
+    cov = dp @ cov_theta @ dp.T
+    sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    corr = cov / np.outer(np.where(sigma > 0, sigma, 1.0), np.where(sigma > 0, sigma, 1.0))
+    rms, offset = {}, 0
+    final = (model(result.x) - measured) / UM
+    for r in records:
+        part = final[offset:offset + r.displacement.size]
+        offset += r.displacement.size
+        rms[r.name] = 100.0 * float(np.sqrt(np.mean(part ** 2))) / max(r.range_m, 1e-300)
+    return Fit(best, dict(zip(names, sigma.tolist())),
+               {(a, b): float(corr[i, j]) for i, a in enumerate(names)
+                for j, b in enumerate(names) if i < j},
+               tuple(names), rms, iteration[0], int(evaluations),
+               time.perf_counter() - started, result.message, noise / UM, start)
 
 
 def _solve(residual, jacobian, coords: _Coordinates, theta0: np.ndarray, tolerance: float):

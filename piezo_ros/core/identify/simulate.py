@@ -103,13 +103,14 @@ def _sampled(p: StageParams, e: Sampled) -> np.ndarray:
     x = np.empty(u.size)
     if u.size == 0:
         return x
+    c = np.array(zoh(p.m, p.b, p.k, e.dt_s))
     if e.hold == 'zoh':
-        held, ramp, bump = np.array(zoh(p.m, p.b, p.k, e.dt_s)[4:]), np.zeros(2), np.zeros(2)
+        held, ramp, bump = c[4:], np.zeros(2), np.zeros(2)
     else:
         held, ramp, bump = _polynomial_holds(p, e.dt_s)
     kernels.sampled_response(u, p.alpha * p.d, p.beta - p.gamma, p.beta + p.gamma,
-                             p.k * p.d, p.k, p.f_ext, np.array(zoh(p.m, p.b, p.k, e.dt_s)[:4]),
-                             held, ramp, bump, e.hold == 'linear', x)
+                             p.k * p.d, p.k, p.f_ext, c[:4], held, ramp, bump,
+                             e.hold == 'linear', x)
     return x
 
 

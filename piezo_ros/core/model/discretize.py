@@ -59,15 +59,6 @@ class JointZoh:
         self.groups, self._inverse = np.unique(mbk, axis=0, return_inverse=True)
         self._inverse = self._inverse.reshape(-1)
 
-    def by_group(self, dt: float):
-        """(joints, coefficients for a step of dt) of each distinct (m, b, k); the joints as
-        a slice where all share them (no copies), else as indices."""
-        if len(self.groups) == 1:
-            yield slice(None), zoh(*self.groups[0].tolist(), dt)
-            return
-        for g, (m, b, k) in enumerate(self.groups.tolist()):
-            yield np.flatnonzero(self._inverse == g), zoh(m, b, k, dt)
-
     def at(self, dt: float) -> Zoh:
         """The coefficients for a step of dt [s]: floats for one group, else per joint."""
         if len(self.groups) == 1:

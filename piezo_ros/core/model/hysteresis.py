@@ -113,18 +113,17 @@ class BoucWen:
         beta, gamma = np.asarray(beta, float), np.asarray(gamma, float)
         self.c_towards, self.c_away = beta - gamma, beta + gamma
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-            self._y_inf_towards = self.alpha_d / self.c_towards
-            self._y_inf_away = self.alpha_d / self.c_away
+            self.y_towards = self.alpha_d / self.c_towards
+            self.y_away = self.alpha_d / self.c_away
         self._fast = bool((self.c_towards > 0.0).all() and (self.c_away > 0.0).all()
-                          and np.isfinite(self._y_inf_towards).all()
-                          and np.isfinite(self._y_inf_away).all())
-        self.y_towards, self.y_away = self._y_inf_towards, self._y_inf_away
+                          and np.isfinite(self.y_towards).all()
+                          and np.isfinite(self.y_away).all())
         self._minus_c_away, self._minus_c_towards = -self.c_away, -self.c_towards
         self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: cheaper than of 1.0
         self._beta, self._gamma = beta, gamma
         self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
         self._one_fast = tuple(float(a.flat[0]) for a in (
-            self.c_towards, self.c_away, self._y_inf_towards, self._y_inf_away))
+            self.c_towards, self.c_away, self.y_towards, self.y_away))
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.alpha_d.shape)
@@ -165,14 +164,14 @@ class BoucWen:
         moving_towards = np.count_nonzero(towards)  # cheaper than any(), and a count
         if moving_towards in (0, towards.size):  # every joint on one branch: no np.where
             if moving_towards:
-                decay, y_new = self._minus_c_towards * np.abs(du), self._y_inf_towards - y
+                decay, y_new = self._minus_c_towards * np.abs(du), self.y_towards - y
             else:
-                decay, y_new = self._minus_c_away * np.abs(du), self._y_inf_away - y
+                decay, y_new = self._minus_c_away * np.abs(du), self.y_away - y
         else:
             # chosen, not c_away plus a difference: that would round a tiny beta - gamma to 0
             decay = np.where(towards, self._minus_c_towards, self._minus_c_away)
             decay *= np.abs(du)
-            y_new = np.where(towards, self._y_inf_towards, self._y_inf_away)
+            y_new = np.where(towards, self.y_towards, self.y_away)
             y_new -= y
         y_new *= np.expm1(decay, out=decay)
         np.subtract(y, y_new, out=y_new)
@@ -183,7 +182,7 @@ class BoucWen:
             if np.count_nonzero(crossed):  # on from z = 0 at the other rate, after the travel
                 i = np.flatnonzero(crossed)  # indexing raveled views: cheaper than .flat
                 ct, ca, y_inf_t, y_inf_a, w = (_spread(a, y.shape).ravel()[i] for a in (
-                    self.c_towards, self.c_away, self._y_inf_towards, self._y_inf_away, du))
+                    self.c_towards, self.c_away, self.y_towards, self.y_away, du))
                 w_cross = np.log1p(-y.ravel()[i] / y_inf_t) / ct
                 np.put(y_new, i, -y_inf_a * np.expm1(-ca * (np.abs(w) - w_cross)))
         y_new *= s

@@ -1,13 +1,14 @@
 """Compiled loops of the offline paths: whole traces, replays and the identification
 simulator, one joint after another, each sample in sequence.
 
-numba is imported here and nowhere else; the nodes never import this module (their ticks
-stay on floats and numpy, and start-up does not pay numba's import). The kernels compile
-once per install and are cached; where numba finds no writable place for the cache they
-compile in each process instead (see `_jit`).
+numba is imported here and nowhere else. The nodes import this module only for a stage of
+COMPILED_FROM joints or more (`stage.PiezoStage`), which steps in `bouc_wen_update` and
+`held_step`; fewer joints tick on floats and numpy, and their start does not pay numba's
+import. The kernels compile once per install and are cached; where numba finds no writable
+place for the cache they compile in each process instead (see `_jit`).
 
 The laws are the closed forms of `hysteresis` and `discretize`, exact at any step: the
-Bouc-Wen increment is y + (y_inf - y)(1 - exp(-c w)) with its zero crossing solved in
+Bouc-Wen increment is y + (y - y_inf) expm1(-c w) with its zero crossing solved in
 closed form, and the linear stage is its exact zero-order-hold recurrence.
 """
 from __future__ import annotations
@@ -25,8 +26,7 @@ from piezo_ros.core.model.discretize import zoh as _zoh_python
 TAYLOR_SHORT_BELOW = 2.0 ** -7
 TAYLOR_BELOW = 2.0 ** -3
 
-# IEEE results for a division by 0 (inf, not an exception), multiply-adds fused, the GIL
-# released (the fit's simulations run in threads)
+# IEEE results for a division by 0 (inf, not an exception), multiply-adds fused
 OPTIONS = {'error_model': 'numpy', 'fastmath': {'contract'}}
 
 
@@ -41,7 +41,7 @@ def _jit(**options):
     return decorate
 
 
-_compiled = _jit(nogil=True)
+_compiled = _jit(nogil=True)  # the GIL released: the fit's simulations run in threads
 _inline = _jit(inline='always')
 
 zoh = _inline(_zoh_python)
