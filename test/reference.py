@@ -139,3 +139,86 @@ def assert_round_off(got, want, ulps: int = ULPS, scale: float | None = None) ->
     limit = ulps * np.spacing(scale) if scale > 0.0 else 0.0
     worst = float(np.max(np.abs(got - want), initial=0.0))
     assert worst <= limit, f'differs by {worst:.3g}, over {ulps} ulp of {scale:.3g} ({limit:.3g})'
+
+
+def reference_model(t_knots: np.ndarray, u_knots: np.ndarray, t_eval: np.ndarray,
+                    p: StageParams) -> np.ndarray:
+    """The measured position at t_eval of any model of StageParams, for a voltage linear
+    between knots, from rest at 0 V: one ODE in [x, v, z, creep...] integrated by Radau knot
+    to knot (restarted where a Bouc-Wen z crosses zero), with the Prandtl-Ishlinskii stops
+    by their definition (each stop follows u within [-r, r], along a monotone interval)."""
+    gains = np.array(p.creep_gains)
+    taus = np.array(p.creep_time_constants_s)
+    r = np.array(p.pi_thresholds)
+    w = np.array(p.pi_weights)
+    pi = p.hysteresis == 'prandtl_ishlinskii'
+
+    def rhs(t, s, rate, u_a, t_a, stops_a):
+        x, v, z = s[:3]
+        u = u_a + rate * (t - t_a)
+        if pi:
+            z = float(np.dot(w, np.clip(stops_a + (u - u_a), -r, r)))
+            dz = 0.0
+        else:
+            dz = p.alpha * p.d * rate - p.beta * abs(rate) * z - p.gamma * rate * abs(z)
+        force = p.k * (p.d * u + p.d_quadratic * u * u - z) + p.f_ext
+        return [v, (force - p.b * v - p.k * x) / p.m, dz, *((gains * u - s[3:]) / taus)]
+
+    def crossing(_t, s, *_):
+        return 1.0 if pi else s[2]
+
+    state = np.concatenate([[p.f_ext / p.k, 0.0, 0.0], np.zeros(gains.size)])
+    stops = np.zeros(r.size)
+    out = np.full(len(t_eval), np.nan)
+    t_eval = np.asarray(t_eval, float)
+    for a, b, ua, ub in zip(t_knots[:-1], t_knots[1:], u_knots[:-1], u_knots[1:]):
+        rate = (ub - ua) / (b - a)
+        t, u_t = a, ua
+        while t < b:
+            inside = (t_eval >= t) & (t_eval <= b)
+            sol = solve_ivp(rhs, (t, b), state, method='Radau', args=(rate, u_t, t, stops),
+                            rtol=RTOL, atol=1e-17, events=crossing, dense_output=True)
+            end = sol.t_events[0][-1] if sol.t_events[0].size else b
+            if end - t <= 1e-9 * (b - t):  # the crossing it restarted from
+                end = b
+            inside &= t_eval <= end
+            if inside.any():
+                y = sol.sol(t_eval[inside])
+                out[inside] = y[0] + y[3:].sum(axis=0) + p.sensor_offset
+            if end < b:
+                state = sol.y_events[0][-1].copy()
+                state[2] = 0.0
+                t, u_t = end, ua + rate * (end - a)
+                continue
+            state, t = sol.y[:, -1], b
+        stops = np.clip(stops + (ub - ua), -r, r)
+    return out
+
+
+def reference_held_model(voltage: np.ndarray, dt: float, p: StageParams) -> np.ndarray:
+    """The measured position at k dt for voltage[k] held on [k dt, (k+1) dt), from rest, of
+    any model: z after each jump along the voltage path (eq 12 by Radau in u, or the stops
+    by their definition), then [x, v, creep...] by LSODA interval by interval."""
+    voltage = np.asarray(voltage, float)
+    if p.hysteresis == 'prandtl_ishlinskii':
+        r, w = np.array(p.pi_thresholds), np.array(p.pi_weights)
+        stops, before, z = np.zeros(r.size), 0.0, []
+        for u in voltage:
+            stops = np.clip(stops + (u - before), -r, r)
+            before = u
+            z.append(float(np.dot(w, stops)))
+        z = np.array(z)
+    else:
+        z = reference_hysteresis(voltage, p)
+    gains = np.array(p.creep_gains)
+    taus = np.array(p.creep_time_constants_s)
+    state = np.concatenate([[0.0, 0.0], np.zeros(gains.size)])
+    out = np.empty(voltage.size)
+    for i, (u, zi) in enumerate(zip(voltage, z)):
+        out[i] = state[0] + state[2:].sum() + p.sensor_offset
+        force = p.k * (p.d * u + p.d_quadratic * u * u - zi) + p.f_ext
+
+        def rhs(s, _t, force=force, u=u):
+            return [s[1], (force - p.b * s[1] - p.k * s[0]) / p.m, *((gains * u - s[2:]) / taus)]
+        state = odeint(rhs, state, [0.0, dt], rtol=RTOL / 10, atol=1e-17, mxstep=100000)[-1]
+    return out

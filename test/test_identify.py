@@ -184,15 +184,17 @@ def test_a_solver_that_runs_out_of_evaluations_says_so(recorded_10khz, monkeypat
 # --- the command --------------------------------------------------------------------
 
 def test_csv_command_with_other_columns_and_units(tmp_path, recorded_10khz):
-    """Columns named otherwise, in ms and um: the same fit as in SI, a params file the stage
-    reads, a report, a figure, progress on stderr; the same input gives the same output."""
+    """Columns named otherwise, in ms and um: the same classical fit as in SI, a params file
+    the stage reads, a report, a figure, progress on stderr; the same input gives the same
+    output."""
     p, (t, u, x) = recorded_10khz
     path = write_csv(tmp_path / 'lab.csv', t[::5], u[::5], x[::5],
                      header=('t [ms]', 'U', 'x [um]'), scale=(1e-3, 1.0, 1e-6))
     outputs = []
     for run in ('a', 'b'):
         proc = identify(str(path), '--columns', 't [ms],U,x [um]', '--time-unit', 'ms',
-                        '--displacement-unit', 'um', '--out', str(tmp_path / run / 'p.yaml'))
+                        '--displacement-unit', 'um', '--model', 'classical',
+                        '--out', str(tmp_path / run / 'p.yaml'))
         assert proc.returncode == 0, proc.stderr
         assert 'iteration 3, RMS residual' in proc.stderr
         outputs.append((tmp_path / run / 'p.yaml').read_text())
@@ -270,6 +272,40 @@ def test_a_grid_with_jitter_up_to_a_tenth_of_a_period_is_fitted_to_all_samples(
     noisy = 0.37 + np.arange(n) * dt + jitter * dt * np.random.default_rng(2).uniform(-1, 1, n)
     record = read_csv(write_csv(tmp_path / 'in.csv', noisy, u[::5], x[::5]))
     assert record.excitation.dt_s == pytest.approx(dt, rel=max(jitter, 1e-9) * 1e-4)
+
+
+def test_a_real_recording_by_default_compares_the_models_and_simulates_the_choice(tmp_path):
+    """auto on the real stage's recording: progress on stderr, a report comparing the three
+    candidates, a params file whose model piezo_simulate runs, and predicts the recording's
+    last fifth (held back from the comparison's fits) within 0.25 % of range."""
+    source = REPO / 'test' / 'data' / 'real_stage_train.csv'
+    proc = identify(str(source), '--out', str(tmp_path / 'fit.yaml'))
+    assert proc.returncode == 0, proc.stderr
+    assert 'auto: bouc_wen_creep predicts the held-back part best' in proc.stderr
+    report = (tmp_path / 'fit.md').read_text()
+    for model in ('| bouc_wen |', '| bouc_wen_creep |', '| prandtl_ishlinskii |'):
+        assert model in report
+    assert 'b/m is held' in report
+    values = yaml.safe_load((tmp_path / 'fit.yaml').read_text())['/**']['ros__parameters']
+    assert values['hysteresis'] == 'bouc_wen' and values['creep_gains']
+    assert values['voltage_min'] == -150.0  # the bipolar drive recorded, not clamped at -30 V
+    sim = subprocess.run([sys.executable, '-m', 'piezo_ros.cli.simulate',
+                          str(tmp_path / 'fit.yaml'), str(source), '--out',
+                          str(tmp_path / 'sim.csv')], cwd=REPO, capture_output=True,
+                         text=True, timeout=300)
+    assert sim.returncode == 0, sim.stderr
+    measured = np.loadtxt(source, delimiter=',', skiprows=1)[:, 2]
+    error = np.loadtxt(tmp_path / 'sim.csv', delimiter=',', skiprows=1)[:, 2] - measured
+    last = error[int(0.8 * error.size):]
+    assert 100 * np.std(last) / np.ptp(measured) <= 0.25
+
+
+def test_holding_a_parameter_is_for_the_classical_model(tmp_path, recorded_10khz):
+    _, (t, u, x) = recorded_10khz
+    path = write_csv(tmp_path / 'in.csv', t[::10], u[::10], x[::10])
+    proc = identify(str(path), '--fix', 'alpha=0.3', '--out', str(tmp_path / 'p.yaml'))
+    assert proc.returncode == 2 and '--model classical' in proc.stderr
+    assert not (tmp_path / 'p.yaml').exists()
 
 
 def test_an_output_that_exists_is_not_overwritten(tmp_path, recorded_10khz):

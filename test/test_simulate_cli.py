@@ -79,6 +79,34 @@ def test_a_held_input_gives_the_stage_s_displacement(tmp_path, joint):
     assert np.max(np.abs(got[:, 2] - want)) <= 1e-9 * np.ptp(want)
 
 
+@pytest.mark.parametrize('p', [
+    StageParams(alpha=0.5, beta=0.01, gamma=0.004, d_quadratic=2e-10, sensor_offset=-1.2e-6,
+                creep_gains=(4e-8, 1e-7), creep_time_constants_s=(0.02, 0.4)),
+    StageParams(d=1.1e-6, sensor_offset=3e-7, creep_gains=(5e-8,),
+                creep_time_constants_s=(0.1,), hysteresis='prandtl_ishlinskii',
+                pi_thresholds=(3.0, 12.0, 30.0), pi_weights=(1e-7, 2e-7, 1e-7))],
+    ids=['creeping Bouc-Wen', 'Prandtl-Ishlinskii'])
+def test_a_real_stage_s_model_gives_the_stage_s_position(tmp_path, p):
+    """A file of the real stage's models, as piezo_identify writes it: the stage's measured
+    position (creep and sensor offset included) at each sample, held."""
+    from piezo_ros.core.identify.report import params_yaml
+    dt = 5e-4
+    u = drive(dt, 2.0)
+    t = np.arange(u.size) * dt
+    path = tmp_path / 'p.yaml'
+    path.write_text(params_yaml([p], None, ['a recording']))
+    out = tmp_path / 'out.csv'
+    proc = run(str(path), str(write_input(tmp_path / 'in.csv', t, u)), '--out', str(out),
+               '--input-hold', 'zoh')
+    assert proc.returncode == 0, proc.stderr
+    got = np.loadtxt(out, delimiter=',', skiprows=1)[:, 2]
+    stage = PiezoStage(p, dt)
+    want = [p.sensor_offset]
+    for value in u[:-1].tolist():
+        want.append(float(stage.step(value)[0]))
+    assert np.max(np.abs(got - np.array(want))) <= 1e-9 * np.ptp(want)
+
+
 def test_a_continuous_drive_is_followed_between_its_samples(tmp_path):
     """The default linear hold against the stage stepped 50 times finer on the same drive
     joined linearly: what a held input leaves out (half a sample of lag, 1.6e-3 of range

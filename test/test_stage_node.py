@@ -270,6 +270,38 @@ def test_a_shipped_or_fitted_params_file_reaches_a_stage_in_any_namespace(tmp_pa
         assert stage.runner.stage.params[0].alpha == 0.2
 
 
+def test_a_fitted_real_stage_file_runs_on_the_stage_as_offline(tmp_path):
+    """piezo_identify's file of a real stage's model (Bouc-Wen with creep, a quadratic term
+    and a sensor offset; and Prandtl-Ishlinskii stops) loaded by a sim-time stage: its
+    joint_states, across DDS, are the offline model's to round-off of the range."""
+    from piezo_ros.core.identify.report import params_yaml
+    creeping = StageParams(alpha=0.5, beta=0.01, gamma=0.004, d_quadratic=2e-10,
+                           sensor_offset=-1.2e-6, creep_gains=(4e-8, 1e-7),
+                           creep_time_constants_s=(0.005, 0.05))
+    plays = StageParams(d=1.1e-6, sensor_offset=3e-7, creep_gains=(5e-8,),
+                        creep_time_constants_s=(0.01,), hysteresis='prandtl_ishlinskii',
+                        pi_thresholds=(3.0, 12.0, 30.0), pi_weights=(1e-7, 2e-7, 1e-7))
+    u = np.concatenate([np.linspace(0.0, 90.0, 25), np.linspace(90.0, 20.0, 15)])
+    for p in (creeping, plays):
+        path = tmp_path / f'{p.hysteresis}.yaml'
+        path.write_text(params_yaml([p], None, ['a recording']))
+        args = ['--ros-args', '--params-file', str(path), '-p', 'use_sim_time:=true']
+        with graph(args) as g:
+            stage = g.add(PiezoStageNode(context=g.context))
+            assert stage.runner.stage.params == (p,)
+            probe = Probe(g)
+            probe.connected()
+            probe.tick(T0_NS)
+            for k, value in enumerate(u):
+                probe.command(stage, value)
+                probe.tick(T0_NS + (k + 1) * P_NS)
+            offline = simulate(np.append(u, 0.0), 1e-3, p).displacement
+            published = np.array(probe.states.x())
+            scale = np.ptp(offline)
+            assert np.max(np.abs(published - offline)) <= 1e-12 * scale
+            assert published[0] == pytest.approx(p.sensor_offset, abs=1e-15)
+
+
 def test_params_file_is_loaded(tmp_path):
     """A file of non-default values, per-joint arrays included: ignoring it fails."""
     config = tmp_path / 'stage.yaml'

@@ -3,7 +3,13 @@
 Each INPUT is a bag directory written by piezo_recorder or a CSV file with a header row
 (time_s,voltage_v,displacement_m by default). The inputs are fitted jointly; with several
 joints in a bag, each joint on its own. Writes a --params-file for piezo_stage, a
-Markdown report (uncertainties, correlations, errors) and a figure beside it.
+Markdown report (uncertainties, errors, what the data do not determine) and a figure.
+
+--model chooses the model of CSV recordings (a real stage's): bouc_wen, bouc_wen_creep,
+prandtl_ishlinskii, or auto (the default: each fitted on all but the last part of each
+record and the best predictor of that part refitted on all of it). Bags, whose voltages
+the stage applied at recorded instants, are fitted with the classical model (as
+--model classical does for a CSV: the paper's eqs 11-12 with f_ext, --fix).
 """
 from __future__ import annotations
 
@@ -14,11 +20,15 @@ from pathlib import Path
 
 from piezo_ros.core.identify.data import UNITS, InputError, read_bag, read_csv
 from piezo_ros.core.identify.fit import FITTED, FitError, Record, fit
-from piezo_ros.core.identify.report import figure, markdown, params_yaml
+from piezo_ros.core.identify.models import (AUTO, CANDIDATES, CREEP_ELEMENTS, identify,
+                                            uncertainties)
+from piezo_ros.core.identify.report import candidates_markdown, figure, markdown, params_yaml
 from piezo_ros.core.identify.simulate import HOLDS
 from piezo_ros.core.model.params import StageParams
 
 SINGLE = 'piezo'  # the joint a CSV (or a one-joint bag) stands for
+CLASSICAL = 'classical'
+MODELS = (AUTO, CLASSICAL) + CANDIDATES
 
 
 def _fixed(items: list[str]) -> dict[str, float]:
@@ -93,15 +103,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--input-hold', choices=HOLDS,
                         help='how the CSV voltage moves between samples (default linear: a '
                              'continuous drive sampled by a data recorder)')
+    parser.add_argument('--model', choices=MODELS, default=AUTO,
+                        help='the model of CSV recordings (default auto: the candidates '
+                             'compared on a held-back part); bags fit the classical model')
+    parser.add_argument('--creep-elements', type=int, default=CREEP_ELEMENTS,
+                        help='first-order creep elements of the creep models (default '
+                             f'{CREEP_ELEMENTS})')
     args = parser.parse_args(argv)
     try:
         if not (args.mass > 0.0 and args.mass < float('inf')):
             raise InputError(f'--mass must be a positive finite number of kg, got {args.mass}')
         fixed = _fixed(args.fix)
         StageParams(**{**StageParams().as_dict(), **fixed, 'm': args.mass})
+        if not 0 <= args.creep_elements <= 4:
+            raise InputError(f'--creep-elements must be 0 to 4, got {args.creep_elements}')
         paths = _outputs(args)
         fitted = [pair for path in args.inputs for pair in _read(path, args)]
         held = [pair for path in args.holdout for pair in _read(path, args)]
+        bags = [path for path in args.inputs + args.holdout if path.is_dir()]
+        classical = args.model == CLASSICAL or (bags and args.model == AUTO)
+        if not classical and bags:
+            raise InputError(f'{bags[0]}: a bag is fitted with the classical model '
+                             f'(--model classical or auto), not {args.model}')
+        if fixed and not classical:
+            raise InputError('--fix holds parameters of the classical model: add '
+                             '--model classical')
     except (InputError, ValueError) as exc:
         print(f'piezo_identify: {exc}', file=sys.stderr)
         return 2
@@ -110,25 +136,43 @@ def main(argv: list[str] | None = None) -> int:
     for joint in joints:
         records = [r for j, r in fitted if j == joint]
         holdout = [r for j, r in held if j == joint]
-
-        def progress(i: int, rms_m: float, joint=joint) -> None:
-            print(f'piezo_identify: {joint}: iteration {i}, RMS residual {1e9 * rms_m:.4g} nm',
-                  file=sys.stderr, flush=True)
-
         try:
-            result = fit(records, args.mass, fixed, progress)
+            if classical:
+                result = fit(records, args.mass, fixed, _iterations(joint))
+                report = markdown(result, records, holdout, f'piezo_identify: joint {joint}')
+            else:
+                result, compared = identify(
+                    records, args.model, args.mass, args.creep_elements,
+                    progress=lambda text, joint=joint: print(
+                        f'piezo_identify: {joint}: {text}', file=sys.stderr, flush=True))
+                report = candidates_markdown(result, compared, uncertainties(result, records),
+                                             records, holdout, f'piezo_identify: joint {joint}')
         except FitError as exc:
             print(f'piezo_identify: {joint}: {exc}', file=sys.stderr)
             return 1
         fits.append((result, records, holdout))
-        reports.append(markdown(result, records, holdout, f'piezo_identify: joint {joint}'))
+        reports.append(report)
     sources = [str(p) for p in args.inputs]
-    text = params_yaml([f for f, _, _ in fits], joints if joints != [SINGLE] else None,
-                       sources)
+    try:
+        voltages = [r.voltage for _, r in fitted]
+        text = params_yaml([f for f, _, _ in fits], joints if joints != [SINGLE] else None,
+                           sources, (min(float(v.min()) for v in voltages),
+                                     max(float(v.max()) for v in voltages)))
+    except ValueError as exc:
+        print(f'piezo_identify: {exc}', file=sys.stderr)
+        return 1
     written = _write_all(paths, text, '\n'.join(reports), fits)
     print('\n'.join(reports))
     print('piezo_identify: wrote ' + ', '.join(str(p) for p in written))
     return 0
+
+
+def _iterations(joint: str):
+    """The classical fit's progress line on stderr."""
+    def progress(i: int, rms_m: float) -> None:
+        print(f'piezo_identify: {joint}: iteration {i}, RMS residual {1e9 * rms_m:.4g} nm',
+              file=sys.stderr, flush=True)
+    return progress
 
 
 def _write_all(paths: dict[str, Path], params: str, report: str, fits) -> list[Path]:

@@ -19,7 +19,7 @@ import yaml
 
 from piezo_ros.core.identify.data import VOLTS_MAX, InputError, check_grid, read_columns
 from piezo_ros.core.identify.simulate import HOLDS, Sampled, displacement
-from piezo_ros.core.model.params import (PHYSICAL, ParameterError, StageParams, joint_params,
+from piezo_ros.core.model.params import (ParameterError, StageParams, joint_params,
                                          validate_joint_names)
 from piezo_ros.core.paramfile import node_parameters
 
@@ -37,8 +37,7 @@ def _params(path: Path, joint: str | None) -> StageParams:
         raise InputError(f'{path}: not a parameter file piezo_stage reads ({reason})') from None
     try:
         names = validate_joint_names(values.get('joint_names', ['piezo']))
-        table = StageParams().as_dict()
-        joints = joint_params({n: values.get(n, table[n]) for n in PHYSICAL}, names)
+        joints = joint_params(values, names)
     except ParameterError as exc:
         raise InputError(f'{path}: {exc}') from None
     if joint is None and len(names) > 1:

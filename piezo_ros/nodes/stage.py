@@ -1,6 +1,7 @@
 """The stage node: voltages in, one stamped joint_states message out per tick."""
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -53,6 +54,22 @@ PARAMETERS = (
     ('beta', _DEFAULTS.beta, _dynamic('Bouc-Wen beta [1/V], >= |gamma|')),
     ('gamma', _DEFAULTS.gamma, _dynamic('Bouc-Wen gamma [1/V], |gamma| <= beta')),
     ('f_ext', _DEFAULTS.f_ext, _dynamic('external force on the stage [N]')),
+    ('d_quadratic', _DEFAULTS.d_quadratic, _dynamic(
+        'quadratic input term [m/V^2]: the force is k (d u + d_quadratic u^2 - z) + f_ext')),
+    ('sensor_offset', _DEFAULTS.sensor_offset, _dynamic(
+        'the position sensor\'s zero [m], added to the published position')),
+    ('creep_time_constants_s', [], _elements(
+        'time constant of each creep element [s], > 0; [] = no creep')),
+    ('creep_gains', [], _elements(
+        'gain of each creep element [m/V]: c\' = (g u - c) / tau, c added to the position',
+        'creep_time_constants_s')),
+    ('hysteresis', _DEFAULTS.hysteresis, describe(
+        'hysteresis model: bouc_wen (alpha, beta, gamma) or prandtl_ishlinskii (pi_*)')),
+    ('pi_thresholds', [], _elements(
+        'prandtl_ishlinskii: threshold of each stop operator [V], > 0, increasing')),
+    ('pi_weights', [], _elements(
+        'prandtl_ishlinskii: weight of each stop [m/V], >= 0, summing to less than d',
+        'pi_thresholds')),
     ('voltage_min', VOLTAGE_MIN_V, _dynamic('lowest voltage the amplifier applies [V]')),
     ('voltage_max', VOLTAGE_MAX_V, _dynamic('highest voltage the amplifier applies [V]')),
 )
@@ -161,8 +178,9 @@ class PiezoStageNode(Node):
         self._pub_states = self._publisher(out, JointState, names.JOINT_STATES, depth)
         self._pub_applied = self._publisher(out, JointState, names.APPLIED_COMMANDS, APPLIED_QOS)
         self._scalar_pubs = [(p, field) for p, field in (
-            (self._publisher(out, Float64, names.DISPLACEMENT, STATE_DEPTH_MAX), 'x'),
-            (self._publisher(out, Float64, names.HYSTERESIS, STATE_DEPTH_MAX), 'z'),
+            (self._publisher(out, Float64, names.DISPLACEMENT, STATE_DEPTH_MAX), 'position'),
+            (self._publisher(out, Float64, names.HYSTERESIS, STATE_DEPTH_MAX),
+             'hysteresis_output'),
             (self._publisher(out, Float64, names.APPLIED_VOLTAGE, STATE_DEPTH_MAX), 'u'))
             if p is not None]
         # serialized here: rclpy's conversion of a JointState costs more than the tick
@@ -271,8 +289,8 @@ class PiezoStageNode(Node):
         self._samples += 1
         stage = self._runner.stage
         if self._pub_states is not None:
-            self._pub_states.publish(self._encoder.encode(self._runner.t_ns, stage.x, stage.v,
-                                                          stage.u))
+            self._pub_states.publish(self._encoder.encode(self._runner.t_ns, stage.position,
+                                                          stage.rate, stage.u))
         for pub, field in self._scalar_pubs:
             if pub.get_subscription_count():  # volatile: unheard, it is gone; asking is cheaper
                 pub.publish(Float64(data=float(getattr(stage, field)[0])))

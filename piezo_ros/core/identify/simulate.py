@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from piezo_ros.core.model.discretize import zoh
-from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.model.params import PRANDTL_ISHLINSKII, ParameterError, StageParams
 
 HOLDS = ('linear', 'zoh')
 
@@ -103,20 +103,45 @@ def _sampled(p: StageParams, e: Sampled) -> np.ndarray:
     x = np.empty(u.size)
     if u.size == 0:
         return x
+    linear = e.hold == 'linear'
+    z, z_mid = hysteresis_samples(p, u, linear)
     c = np.array(zoh(p.m, p.b, p.k, e.dt_s))
-    if e.hold == 'zoh':
-        held, ramp, bump = c[4:], np.zeros(2), np.zeros(2)
-    else:
+    if linear:
         held, ramp, bump = _polynomial_holds(p, e.dt_s)
-    kernels.sampled_response(u, p.alpha * p.d, p.beta - p.gamma, p.beta + p.gamma,
-                             p.k * p.d, p.k, p.f_ext, c[:4], held, ramp, bump,
-                             e.hold == 'linear', x)
+    else:
+        held, ramp, bump = c[4:], np.zeros(2), np.zeros(2)
+    kernels.sampled_response(u, z, z_mid, p.k * p.d, p.k * p.d_quadratic, p.k, p.f_ext, c[:4],
+                             held, ramp, bump, linear, x)
+    if p.creep_gains:
+        kernels.creep_samples(u, np.array(p.creep_gains), np.array(p.creep_time_constants_s),
+                              e.dt_s, linear, x)
+    if p.sensor_offset:
+        x += p.sensor_offset
     return x
+
+
+def hysteresis_samples(p: StageParams, u: np.ndarray,
+                       linear: bool) -> tuple[np.ndarray, np.ndarray]:
+    """z at each sample of u (reached from 0 V at rest) and, linear, at each mid-step."""
+    from piezo_ros.core.model import kernels  # numba: offline paths only
+
+    z, z_mid = np.empty(u.size), np.empty(max(u.size - 1, 0) if linear else 0)
+    if p.hysteresis == PRANDTL_ISHLINSKII:
+        kernels.stops_samples(u, np.array(p.pi_thresholds), np.array(p.pi_weights), linear,
+                              z, z_mid)
+    else:
+        kernels.bouc_wen_samples(u, p.alpha * p.d, p.beta - p.gamma, p.beta + p.gamma, linear,
+                                 z, z_mid)
+    return z, z_mid
 
 
 def _events(p: StageParams, e: Events) -> np.ndarray:
     from piezo_ros.core.model import kernels  # numba: offline paths only
 
+    if not p.classical:
+        raise ParameterError('voltages applied at recorded instants (a bag) are simulated '
+                             'for the classical model only; fit a CSV recording for the '
+                             'other models')
     dt = e.dt_s
     steps_before = int(np.ceil((e.sample_t0_s - e.t_s[0]) / dt - 1e-9))
     origin = e.sample_t0_s - steps_before * dt  # a grid point at or before the rest

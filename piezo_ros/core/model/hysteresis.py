@@ -6,8 +6,8 @@ and c = beta + gamma once y >= 0. Each branch is linear in w, so it has a closed
 form; y crosses zero at most once per increment.
 
 `Hysteresis` is what the stage needs of a hysteresis model; `BoucWen` implements it
-with these closed forms, elementwise over joints, so another model (Prandtl-Ishlinskii
-play operators, say) can replace it without touching the stage or the nodes.
+with these closed forms, elementwise over joints, and `PrandtlIshlinskii` with stop
+operators, exact for any increment by their definition.
 """
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from piezo_ros.core.model.params import ParameterError
 from piezo_ros.core.model.trace import joint_major
 
 SERIES_BELOW = 1e-5  # |c w| under which the series are exact to round-off (and denormal-safe)
@@ -210,6 +211,69 @@ class BoucWen:
         kernels.bouc_wen_path(rows, *(np.ascontiguousarray(_spread(np.asarray(a, float), (
             joints,))) for a in (u0, state0, self.alpha_d, self.c_towards, self.c_away)), out)
         return out.T
+
+
+class PrandtlIshlinskii:
+    """Weighted stop operators: z = sum_i w_i E_i, each E_i = clip(E_i + du, -r_i, r_i).
+
+    d u - z is then the Prandtl-Ishlinskii operator of play operators F_r = u - E_r: weight
+    d - sum(w) at threshold 0 and w_i at r_i. The state has one stop per threshold and
+    joint (joints x stops); thresholds are shared by the joints, weights per joint.
+
+    Attributes:
+        thresholds: r_i [V], increasing, > 0.
+        weights: w_i of each joint (joints x stops) [m/V].
+    """
+
+    def __init__(self, thresholds: Sequence[float], weights: np.ndarray) -> None:
+        self.thresholds = np.asarray(thresholds, float)
+        self.weights = np.atleast_2d(np.asarray(weights, float))
+
+    def rest(self) -> np.ndarray:
+        return np.zeros(self.weights.shape)
+
+    def output(self, state: np.ndarray) -> np.ndarray:
+        return np.einsum('...i,...i->...', state, self.weights)
+
+    def update(self, state: np.ndarray, du: np.ndarray) -> np.ndarray:
+        moved = np.asarray(state, float) + np.asarray(du, float)[..., None]
+        return np.clip(moved, -self.thresholds, self.thresholds, out=moved)
+
+    def path(self, u: np.ndarray, u0: np.ndarray, state0: np.ndarray) -> np.ndarray:
+        """The stops after each sample (samples x joints x stops), sample by sample."""
+        u = np.asarray(u, float).reshape(len(u), -1)
+        out = np.empty((len(u),) + self.weights.shape)
+        state, before = np.asarray(state0, float), np.asarray(u0, float)
+        for i, ui in enumerate(u):
+            state = out[i] = self.update(state, ui - before)
+            before = ui
+        return out
+
+
+def pi_inverse(thresholds: Sequence[float], weights: Sequence[float],
+               d: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """The inverse of one joint's map y = d u - sum w_i E_{r_i}[u], again in that form:
+    u = d_inv y - sum w'_j E_{s_j}[y], in closed form (the inverse of a
+    Prandtl-Ishlinskii operator with play weights a_0 = d - sum(w) > 0 and a_i = w_i is
+    one with thresholds s_j = sum_{i<=j} a_i (r_j - r_i) and play weights 1 / a_0 and
+    -a_j / (A_j A_{j-1}), A_j = sum_{i<=j} a_i).
+
+    Returns:
+        (s, d_inv, w'): thresholds [m], the inverse's d [V/m] and stop weights [V/m]
+        (negative: the inverse's loops turn the other way).
+    """
+    r = np.asarray(thresholds, float)
+    a = np.concatenate([[d - math.fsum(weights)], np.asarray(weights, float)])
+    if not a[0] > 0.0:
+        raise ParameterError(f'a Prandtl-Ishlinskii operator whose play of threshold 0 weighs '
+                             f'{a[0]:g} (d - sum(w)) is flat after each reversal: it has no '
+                             'inverse')
+    total = np.cumsum(a)  # A_0 .. A_n
+    r0 = np.concatenate([[0.0], r])
+    s = np.array([float(np.dot(a[:j + 1], r[j] - r0[:j + 1])) for j in range(r.size)])
+    play = -a[1:] / (total[1:] * total[:-1])
+    d_inv = 1.0 / a[0] + float(np.sum(play))
+    return s, d_inv, play
 
 
 def _spread(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:

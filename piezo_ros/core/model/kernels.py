@@ -132,12 +132,13 @@ def bouc_wen_update(z: np.ndarray, du: np.ndarray, alpha_d: np.ndarray,
 
 @_compiled
 def held_step(x: np.ndarray, v: np.ndarray, u: np.ndarray, z: np.ndarray, kd: np.ndarray,
-              k: np.ndarray, f_ext: np.ndarray, coefficients: np.ndarray) -> None:
+              kq: np.ndarray, k: np.ndarray, f_ext: np.ndarray,
+              coefficients: np.ndarray) -> None:
     """x, v of each joint, in place, after one step with u and z held (coefficients: each
-    joint's (Phi, Gamma) row)."""
+    joint's (Phi, Gamma) row; kq = k d_quadratic)."""
     for j in range(x.size):
         p00, p01, p10, p11, g0, g1 = coefficients[j]
-        f = kd[j] * u[j] - k[j] * z[j] + f_ext[j]
+        f = kd[j] * u[j] + kq[j] * u[j] * u[j] - k[j] * z[j] + f_ext[j]
         x[j], v[j] = p00 * x[j] + p01 * v[j] + g0 * f, p10 * x[j] + p11 * v[j] + g1 * f
 
 
@@ -160,65 +161,162 @@ def bouc_wen_path(u: np.ndarray, u0: np.ndarray, z0: np.ndarray, alpha_d: np.nda
 @_compiled
 def bouc_wen_trace(u: np.ndarray, u0: np.ndarray, z0: np.ndarray, x0: np.ndarray,
                    v0: np.ndarray, alpha_d: np.ndarray, c_towards: np.ndarray,
-                   c_away: np.ndarray, kd: np.ndarray, k: np.ndarray, f_ext: np.ndarray,
-                   coefficients: np.ndarray, x: np.ndarray, v: np.ndarray,
+                   c_away: np.ndarray, kd: np.ndarray, kq: np.ndarray, k: np.ndarray,
+                   f_ext: np.ndarray, coefficients: np.ndarray, x: np.ndarray, v: np.ndarray,
                    z: np.ndarray) -> None:
     """x, v, z (joints x samples) of the stage driven by u (joints x samples), each sample
     held for a step, from (u0, z0, x0, v0): sample i just after u_i is applied, before the
-    step that the force k (d u_i - z_i) + f_ext drives; coefficients: each joint's
-    (Phi, Gamma) row."""
+    step that the force k (d u_i + d_quadratic u_i^2 - z_i) + f_ext drives; coefficients:
+    each joint's (Phi, Gamma) row."""
     joints, n = u.shape
     for j in range(joints):
         ad, ct, ca = alpha_d[j], c_towards[j], c_away[j]
         yt, ya = ad / ct, ad / ca
         p00, p01, p10, p11, g0, g1 = coefficients[j]
-        kdj, kj, fj = kd[j], k[j], f_ext[j]
+        kdj, kqj, kj, fj = kd[j], kq[j], k[j], f_ext[j]
         zj, before, xj, vj = z0[j], u0[j], x0[j], v0[j]
         for i in range(n):
             ui = u[j, i]
             zj = bouc_wen_step(zj, ui - before, ad, ct, ca, yt, ya)
             before = ui
             x[j, i], v[j, i], z[j, i] = xj, vj, zj
-            f = kdj * ui - kj * zj + fj
+            f = kdj * ui + kqj * ui * ui - kj * zj + fj
+            xj, vj = p00 * xj + p01 * vj + g0 * f, p10 * xj + p11 * vj + g1 * f
+
+
+@_inline
+def _stops_step(e: np.ndarray, du: float, thresholds: np.ndarray,
+                weights: np.ndarray) -> float:
+    """The stops e, in place, after an increment du (clip(e + du, -r, r)); returns
+    sum w e."""
+    out = 0.0
+    for q in range(thresholds.size):
+        r = thresholds[q]
+        eq = min(max(e[q] + du, -r), r)
+        e[q] = eq
+        out += weights[q] * eq
+    return out
+
+
+@_compiled
+def stops_trace(u: np.ndarray, u0: np.ndarray, e: np.ndarray, x0: np.ndarray, v0: np.ndarray,
+                thresholds: np.ndarray, weights: np.ndarray, kd: np.ndarray, kq: np.ndarray,
+                k: np.ndarray, f_ext: np.ndarray, coefficients: np.ndarray, x: np.ndarray,
+                v: np.ndarray, z: np.ndarray) -> None:
+    """`bouc_wen_trace` with Prandtl-Ishlinskii stops: z = sum w E; e (joints x stops) is
+    the stops' state, in place."""
+    joints, n = u.shape
+    for j in range(joints):
+        p00, p01, p10, p11, g0, g1 = coefficients[j]
+        kdj, kqj, kj, fj = kd[j], kq[j], k[j], f_ext[j]
+        before, xj, vj = u0[j], x0[j], v0[j]
+        ej, wj = e[j], weights[j]
+        for i in range(n):
+            ui = u[j, i]
+            zj = _stops_step(ej, ui - before, thresholds, wj)
+            before = ui
+            x[j, i], v[j, i], z[j, i] = xj, vj, zj
+            f = kdj * ui + kqj * ui * ui - kj * zj + fj
             xj, vj = p00 * xj + p01 * vj + g0 * f, p10 * xj + p11 * vj + g1 * f
 
 
 @_compiled
-def sampled_response(u: np.ndarray, alpha_d: float, c_towards: float, c_away: float,
-                     kd: float, k: float, f_ext: float, phi: np.ndarray, held: np.ndarray,
+def creep_trace(u: np.ndarray, c: np.ndarray, gains: np.ndarray, decay: np.ndarray,
+                inverse_tau: np.ndarray, out: np.ndarray, rate: np.ndarray) -> None:
+    """The creep elements' sum and its rate (joints x samples) at each sample, before the
+    step that u_i (held) drives; c (joints x elements) in place; decay = exp(-dt / tau)."""
+    joints, n = u.shape
+    for j in range(joints):
+        for i in range(n):
+            total = slope = 0.0
+            for q in range(c.shape[1]):
+                target = gains[j, q] * u[j, i]
+                total += c[j, q]
+                slope += (target - c[j, q]) * inverse_tau[j, q]
+                c[j, q] = target + (c[j, q] - target) * decay[j, q]
+            out[j, i], rate[j, i] = total, slope
+
+
+@_compiled
+def creep_samples(u: np.ndarray, gains: np.ndarray, time_constants_s: np.ndarray, dt: float,
+                  linear: bool, out: np.ndarray) -> None:
+    """out += the creep elements' sum at each sample of a voltage sampled every dt, from
+    the equilibrium under the first sample; linear: u linear between samples (the ramp's
+    exact response), else each sample held."""
+    for q in range(gains.size):
+        g, tau = gains[q], time_constants_s[q]
+        a = math.exp(-dt / tau)
+        ramp = 1.0 + tau / dt * expm1(-dt / tau) if linear else 0.0  # of the step's du
+        c = g * u[0]
+        out[0] += c
+        for i in range(u.size - 1):
+            c = g * u[i] + (c - g * u[i]) * a + g * (u[i + 1] - u[i]) * ramp
+            out[i + 1] += c
+
+
+@_compiled
+def bouc_wen_samples(u: np.ndarray, alpha_d: float, c_towards: float, c_away: float,
+                     linear: bool, z: np.ndarray, z_mid: np.ndarray) -> None:
+    """z at each sample of a voltage sampled on a grid, reached from 0 V at rest, and
+    (linear) at each mid-step of u linear between samples."""
+    yt, ya = alpha_d / c_towards, alpha_d / c_away
+    zi = bouc_wen_step(0.0, u[0], alpha_d, c_towards, c_away, yt, ya)
+    z[0] = zi
+    for i in range(u.size - 1):
+        du = u[i + 1] - u[i]
+        if linear:
+            z_mid[i], zi = bouc_wen_half_and_whole(zi, du, alpha_d, c_towards, c_away, yt, ya)
+        else:
+            zi = bouc_wen_step(zi, du, alpha_d, c_towards, c_away, yt, ya)
+        z[i + 1] = zi
+
+
+@_compiled
+def stops_samples(u: np.ndarray, thresholds: np.ndarray, weights: np.ndarray, linear: bool,
+                  z: np.ndarray, z_mid: np.ndarray) -> None:
+    """`bouc_wen_samples` of Prandtl-Ishlinskii stops (z = sum w E)."""
+    e = np.zeros(thresholds.size)
+    z[0] = _stops_step(e, u[0], thresholds, weights)
+    for i in range(u.size - 1):
+        du = u[i + 1] - u[i]
+        if linear:
+            mid = e.copy()
+            z_mid[i] = _stops_step(mid, 0.5 * du, thresholds, weights)
+        z[i + 1] = _stops_step(e, du, thresholds, weights)
+
+
+@_compiled
+def sampled_response(u: np.ndarray, z: np.ndarray, z_mid: np.ndarray, kd: float, kq: float,
+                     k: float, f_ext: float, phi: np.ndarray, held: np.ndarray,
                      ramp: np.ndarray, bump: np.ndarray, linear: bool,
                      x: np.ndarray) -> None:
     """x at each sample of a voltage sampled on a grid, from rest in the equilibrium
-    under its first sample (reached from 0 V).
+    under its first sample, given z at the samples (and mid-step, linear).
 
     Held ('zoh'): the force of sample i acts over step i (held = Gamma). Linear: the
     voltage is linear within a step, z exact at both ends and at mid-step, and the force
-    the parabola through them: its response is held, ramp and bump (the responses over a
-    step to a unit force, a ramp 0 -> 1 and the bump 4 s (1 - s))."""
-    yt, ya = alpha_d / c_towards, alpha_d / c_away
+    the parabola through them (for the quadratic term exactly): its response is held, ramp
+    and bump (the responses over a step to a unit force, a ramp 0 -> 1 and the bump
+    4 s (1 - s))."""
     p00, p01, p10, p11 = phi[0], phi[1], phi[2], phi[3]
-    z = bouc_wen_step(0.0, u[0], alpha_d, c_towards, c_away, yt, ya)
-    f_first = kd * u[0] - k * z
+    f_first = kd * u[0] + kq * u[0] * u[0] - k * z[0]
     x_first = (f_first + f_ext) / k
     g = 0.0  # the force of the sample, from the first one's
     xn, vn = 0.0, 0.0
     x[0] = x_first
     for i in range(u.size - 1):
-        du = u[i + 1] - u[i]
+        u_next, z_next = u[i + 1], z[i + 1]
+        g_next = kd * u_next + kq * u_next * u_next - k * z_next - f_first
         if linear:
-            z_mid, z_next = bouc_wen_half_and_whole(z, du, alpha_d, c_towards, c_away, yt, ya)
-        else:
-            z_next = bouc_wen_step(z, du, alpha_d, c_towards, c_away, yt, ya)
-        g_next = kd * u[i + 1] - k * z_next - f_first
-        if linear:
-            bow = -k * (z_mid - 0.5 * (z + z_next))
+            du = u_next - u[i]
+            bow = -k * (z_mid[i] - 0.5 * (z[i] + z_next)) - 0.25 * kq * du * du
             w0 = (held[0] - ramp[0]) * g + ramp[0] * g_next + bump[0] * bow
             w1 = (held[1] - ramp[1]) * g + ramp[1] * g_next + bump[1] * bow
         else:
             w0, w1 = held[0] * g, held[1] * g
         xn, vn = p00 * xn + p01 * vn + w0, p10 * xn + p11 * vn + w1
         x[i + 1] = x_first + xn
-        z, g = z_next, g_next
+        g = g_next
 
 
 @_compiled

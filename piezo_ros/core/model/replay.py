@@ -8,7 +8,7 @@ import numpy as np
 
 from piezo_ros.core.model.params import PHYSICAL, ParameterError
 from piezo_ros.core.model.runner import Applied
-from piezo_ros.core.model.stage import Joints, as_joints
+from piezo_ros.core.model.stage import Joints, PiezoStage, as_joints
 
 
 @dataclass(frozen=True)
@@ -45,9 +45,11 @@ def replay(params: Joints, applied: Sequence[Applied], times_ns: np.ndarray) -> 
     if any(b.t_ns < a.t_ns for a, b in zip(events, events[1:])) or np.any(np.diff(times_ns) < 0):
         raise ParameterError('the timeline goes back in time (a clock jump): replay each '
                              'part on its own')
+    joints = as_joints(params)
+    if not all(p.classical for p in joints):
+        return _stepped(joints, events, times_ns)
     from piezo_ros.core.model import kernels  # numba: offline paths only
 
-    joints = as_joints(params)
     n = len(joints)
     event_u = np.empty((len(events), n))
     for i, event in enumerate(events):
@@ -58,4 +60,26 @@ def replay(params: Joints, applied: Sequence[Applied], times_ns: np.ndarray) -> 
     kernels.replay(np.array([e.t_ns for e in events], np.int64), event_u,
                    np.array([e.rest for e in events]), np.ascontiguousarray(times_ns),
                    m, b, k, k * d, f_ext, alpha * d, beta - gamma, beta + gamma, *out)
+    return Replayed(times_ns, *out)
+
+
+def _stepped(joints, events: list[Applied], times_ns: np.ndarray) -> Replayed:
+    """The replay of the real stage's models: the stage itself, moved from instant to
+    instant (its closed forms are exact for any step), so the two cannot differ."""
+    stage = PiezoStage(joints)
+    out = [np.empty((times_ns.size, stage.joints)) for _ in range(4)]
+    t, e = int(events[0].t_ns), 0
+    for i, stop in enumerate(times_ns.tolist()):
+        while e < len(events) and events[e].t_ns < stop:
+            stage.advance_by((events[e].t_ns - t) * 1e-9)
+            t = int(events[e].t_ns)
+            if events[e].rest:
+                stage.reset()
+            stage.apply(np.broadcast_to(events[e].voltage, (stage.joints,)))
+            e += 1
+        stage.advance_by((stop - t) * 1e-9)
+        t = stop
+        for row, value in zip(out, (stage.position, stage.rate, stage.hysteresis_output,
+                                    stage.u)):
+            row[i] = value
     return Replayed(times_ns, *out)

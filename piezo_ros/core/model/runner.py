@@ -7,7 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
-from piezo_ros.core.model.stage import Joints, PiezoStage, StageState
+from piezo_ros.core.model.stage import Joints, PiezoStage
 
 VOLTAGE, TARGET = 'voltage', 'target'
 # the most servo steps one catch-up runs (10 s at 1 kHz, about a second of CPU): a clock that
@@ -81,7 +81,7 @@ class StageRunner:
     def start(self, origin_ns: int) -> None:
         """Put the model at origin_ns and apply the commands stamped up to then."""
         self._t_ns = self._origin_ns = int(origin_ns)
-        if self.stage.state == StageState.rest(self.stage.joints):
+        if self.stage.at_rest:
             self._applied.append(Applied(self._t_ns, self.stage.u.copy(), rest=True))
         self._apply_due()
 
@@ -176,7 +176,7 @@ class StageRunner:
 
     def _control(self) -> None:
         """At a grid point in servo mode: the servo's voltages for the next step."""
-        self._apply(self.servo.step(self.stage.x), None)
+        self._apply(self.servo.step(self.stage.position), None)
 
     def _apply(self, voltage: np.ndarray, joints: np.ndarray | None) -> None:
         if joints is None:

@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from piezo_ros.core.model.discretize import JointZoh, Zoh
-from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis
-from piezo_ros.core.model.params import ParameterError, StageParams, finite
+from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis, PrandtlIshlinskii
+from piezo_ros.core.model.params import PRANDTL_ISHLINSKII, ParameterError, StageParams, finite
 from piezo_ros.core.model.trace import joint_major
 
 Joints = StageParams | Sequence[StageParams]
@@ -39,14 +39,69 @@ def bouc_wen(joints: Sequence[StageParams]) -> BoucWen:
                    [p.gamma for p in joints])
 
 
+def hysteresis_of(joints: Sequence[StageParams]) -> Hysteresis:
+    """The hysteresis model of these joints (one model for all of them).
+
+    Raises:
+        ParameterError: If the joints name different models, or Prandtl-Ishlinskii
+            thresholds that differ.
+    """
+    models = {p.hysteresis for p in joints}
+    if len(models) > 1:
+        raise ParameterError(f'one hysteresis model per stage, got {", ".join(sorted(models))}')
+    if models != {PRANDTL_ISHLINSKII}:
+        return bouc_wen(joints)
+    if len({p.pi_thresholds for p in joints}) > 1:
+        raise ParameterError('the joints of a stage share their pi_thresholds')
+    return PrandtlIshlinskii(joints[0].pi_thresholds, [p.pi_weights for p in joints])
+
+
+class Creep:
+    """First-order creep elements of each joint, added to the measured position:
+    c_i' = (g_i u - c_i) / tau_i, exact for a held voltage (and for one linear in time).
+
+    Attributes:
+        gains: g (joints x elements) [m/V].
+        time_constants_s: tau (joints x elements) [s] (1 s where a joint has fewer).
+    """
+
+    def __init__(self, joints: Sequence[StageParams]) -> None:
+        count = max(len(p.creep_gains) for p in joints)
+        self.gains = np.zeros((len(joints), count))
+        self.time_constants_s = np.ones((len(joints), count))
+        for j, p in enumerate(joints):
+            self.gains[j, :len(p.creep_gains)] = p.creep_gains
+            self.time_constants_s[j, :len(p.creep_gains)] = p.creep_time_constants_s
+        self._decay: tuple[float, np.ndarray] = (math.nan, self.gains)
+
+    def rest(self) -> np.ndarray:
+        return np.zeros(self.gains.shape)
+
+    def advance(self, c: np.ndarray, u: np.ndarray, duration_s: float) -> None:
+        """c, in place, after duration_s with u held: c -> g u + (c - g u) exp(-h / tau)."""
+        if self._decay[0] != duration_s:
+            self._decay = (duration_s, np.exp(-duration_s / self.time_constants_s))
+        target = self.gains * u[:, None]
+        c -= target
+        c *= self._decay[1]
+        c += target
+
+    def rate(self, c: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """dc/dt summed over the elements [m/s]."""
+        return ((self.gains * u[:, None] - c) / self.time_constants_s).sum(axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class StageState:
-    """Per joint: displacement x [m], velocity v [m/s], hysteresis z [m], held voltage u [V]."""
+    """Per joint: displacement x [m], velocity v [m/s], the hysteresis state z (z [m] for
+    Bouc-Wen, the stops (joints x stops) [V] for Prandtl-Ishlinskii), held voltage u [V],
+    and the creep elements (joints x elements) [m], None at rest."""
 
     x: np.ndarray
     v: np.ndarray
     z: np.ndarray
     u: np.ndarray
+    creep: np.ndarray | None = None
 
     @classmethod
     def rest(cls, joints: int = 1) -> StageState:
@@ -55,7 +110,9 @@ class StageState:
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, StageState) and all(
-            np.array_equal(getattr(self, f), getattr(other, f)) for f in 'xvzu')
+            np.array_equal(getattr(self, f), getattr(other, f)) for f in 'xvzu') and (
+            np.array_equal(*(np.zeros(0) if s.creep is None or not s.creep.any() else s.creep
+                             for s in (self, other))))
 
 
 class PiezoStage:
@@ -125,17 +182,30 @@ class PiezoStage:
             joints = as_joints(params)
             if hasattr(self, '_params') and len(joints) != self.joints:
                 raise ParameterError(f'{len(joints)} joint(s) given for a stage of {self.joints}')
+            hysteresis = hysteresis_of(joints)
+            m, b, k, d, f, q, offset = np.array(  # one pass over the joints
+                [(p.m, p.b, p.k, p.d, p.f_ext, p.d_quadratic, p.sensor_offset)
+                 for p in joints]).T
             self._params = joints
-            m, b, k, d, f, alpha, beta, gamma = np.array(  # one pass over the joints
-                [(p.m, p.b, p.k, p.d, p.f_ext, p.alpha, p.beta, p.gamma) for p in joints]).T
-            self._kd, self._k, self._f = k * d, k, f
-            self._has_f = bool(self._f.any())
-            self._one = len(joints) == 1
-            self._kd1, self._k1, self._f1 = (float(a[0]) for a in (self._kd, self._k, self._f))
+            self._kd, self._k, self._f, self._kq = k * d, k, f, k * q
+            self._has_f, self._has_q = bool(self._f.any()), bool(self._kq.any())
+            bouc_wen_model = isinstance(hysteresis, BoucWen)
+            self._one = len(joints) == 1 and bouc_wen_model
+            self._kd1, self._k1, self._f1, self._kq1 = (
+                float(a[0]) for a in (self._kd, self._k, self._f, self._kq))
             self._zohs = JointZoh(m, b, k)
-            self._hysteresis = BoucWen(alpha * d, beta, gamma)
-            self._update_one = self._hysteresis.update_one
-            self._kernels = _kernels() if len(joints) >= COMPILED_FROM else None
+            previous, self._hysteresis = getattr(self, '_hysteresis', None), hysteresis
+            if previous is not None and previous.rest().shape != hysteresis.rest().shape:
+                self.z = hysteresis.rest()
+            self._update_one = hysteresis.update_one if bouc_wen_model else None
+            self._creep_model = Creep(joints) if any(p.creep_gains for p in joints) else None
+            self._elements = 0 if self._creep_model is None else self._creep_model.gains.shape[1]
+            if hasattr(self, 'creep') and self.creep.shape != (len(joints), self._elements):
+                self.creep = np.zeros((len(joints), self._elements))
+            self._offset = offset
+            self._plain_output = self._creep_model is None and not offset.any()
+            self._kernels = (_kernels() if len(joints) >= COMPILED_FROM and bouc_wen_model
+                             else None)
             # a sum of voltages that cannot overflow, nor leave the normal range above 2e-37 V
             self._scaled = np.full(len(joints), 2.0 ** -900)
         self._dt = self._dt if dt is None else _check_dt(dt)
@@ -178,7 +248,7 @@ class PiezoStage:
             ParameterError: If steps is not a whole number >= 0 (the state stays).
         """
         if steps == 1:
-            self._advance(self._zoh)
+            self._advance(self._zoh, self._dt)
         elif isinstance(steps, (int, np.integer)) and steps > 1:
             self.advance_by(self._dt * steps)
         elif steps != 0:
@@ -207,16 +277,20 @@ class PiezoStage:
         p00, p01, p10, p11, g0, g1 = c
         x, v = self.x.item(), self.v.item()
         f = self._kd1 * u - self._k1 * z + self._f1
+        if self._has_q:
+            f += self._kq1 * u * u
         self.x[0] = p00 * x + p01 * v + g0 * f
         self.v[0] = p10 * x + p11 * v + g1 * f
 
-    def _advance(self, c: Zoh) -> None:
+    def _advance(self, c: Zoh, duration_s: float) -> None:
+        if self._creep_model is not None:
+            self._creep_model.advance(self.creep, self.u, duration_s)
         if self._one:  # one joint: plain floats, cheaper than numpy on 1-element arrays
-            self._advance_one(c, self.u.item(), self._hysteresis.output(self.z).item())
+            self._advance_one(c, self.u.item(), self.z.item())
             return
         if self._kernels is not None:
-            self._kernels.held_step(self.x, self.v, self.u, self._hysteresis.output(self.z),
-                                    self._kd, self._k, self._f,
+            self._kernels.held_step(self.x, self.v, self.u, self.z, self._kd, self._kq,
+                                    self._k, self._f,
                                     self._table if c is self._zoh else _table(c, self.joints))
             return
         s, after = self._s, np.empty(self._s.shape)  # after[2]: room for k z, then the next f
@@ -224,6 +298,8 @@ class PiezoStage:
         f -= np.multiply(self._k, self._hysteresis.output(self.z), out=after[2])
         if self._has_f:
             f += self._f
+        if self._has_q:
+            f += self._kq * self.u * self.u
         if isinstance(c.p00, float):  # shared: [x, v] = [Phi | Gamma] [x, v, f]
             np.dot(self._step_matrix if c is self._zoh else _step_matrix(c), s,
                    out=after[:2])  # dot: cheaper than matmul here
@@ -233,16 +309,31 @@ class PiezoStage:
         self._set_xv(after)
 
     def trace(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """x, v, z at each sample of u (samples x joints), each sample held for dt, from the
-        current state (which stays as it is), in compiled code (`kernels`)."""
+        """Position, its rate and z at each sample of u (samples x joints), each sample held
+        for dt, from the current state (which stays as it is), in compiled code
+        (`kernels`)."""
         from piezo_ros.core.model import kernels  # numba: offline paths only
 
         u_rows = np.ascontiguousarray(joint_major(u))
         x, v, z = (np.empty(u_rows.shape) for _ in range(3))
         h = self._hysteresis
-        kernels.bouc_wen_trace(u_rows, self.u.copy(), self.z.copy(), self.x.copy(),
-                               self.v.copy(), h.alpha_d, h.c_towards, h.c_away, self._kd,
-                               self._k, self._f, self._table, x, v, z)
+        start = (self.u.copy(), self.z.copy(), self.x.copy(), self.v.copy())
+        if isinstance(h, BoucWen):
+            kernels.bouc_wen_trace(u_rows, *start, h.alpha_d, h.c_towards, h.c_away,
+                                   self._kd, self._kq, self._k, self._f, self._table, x, v, z)
+        else:
+            kernels.stops_trace(u_rows, *start, h.thresholds,
+                                np.ascontiguousarray(np.broadcast_to(h.weights, start[1].shape)),
+                                self._kd, self._kq, self._k, self._f, self._table, x, v, z)
+        if self._creep_model is not None:
+            creep, rate = np.empty(u_rows.shape), np.empty(u_rows.shape)
+            tau = self._creep_model.time_constants_s
+            kernels.creep_trace(u_rows, self.creep.copy(), self._creep_model.gains,
+                                np.exp(-self._dt / tau), 1.0 / tau, creep, rate)
+            x += creep
+            v += rate
+        if not self._plain_output:
+            x += self._offset[:, None]
         return x.T, v.T, z.T
 
     def step(self, u: ArrayLike) -> np.ndarray:
@@ -253,11 +344,13 @@ class PiezoStage:
             if value is not None:  # one joint: both on floats, u and z not read back
                 z = self._update_one(self.z.item(), finite(value, 'voltages') - self.u.item())
                 self.z[0], self.u[0] = z, value
+                if self._creep_model is not None:
+                    self._creep_model.advance(self.creep, self.u, self._dt)
                 self._advance_one(self._zoh, value, z)
-                return self.x
+                return self.position
         self.apply(u)
-        self._advance(self._zoh)
-        return self.x
+        self._advance(self._zoh, self._dt)
+        return self.position
 
 
 @dataclass(frozen=True)
@@ -309,7 +402,7 @@ def simulate(voltage: ArrayLike, dt: float, params: Joints | None = None,
         raise ParameterError(f'voltage has {u2.shape[1]} columns for {n} joints')
     if u2.shape[1] != n:
         u2 = np.broadcast_to(u2, (u2.shape[0], n))
-    x, v, z = stage.trace(u2)
+    x, v, z = stage.trace(u2)  # x: the measured position
     shape = u_arr.shape if n == 1 and u_arr.ndim == 1 else u2.shape
     time = np.arange(u2.shape[0], dtype=float)
     time *= dt
@@ -324,7 +417,8 @@ def _kernels():
     from piezo_ros.core.model import kernels
     one = np.ones(1)
     kernels.bouc_wen_update(np.zeros(1), one, one, one, one, one, one)
-    kernels.held_step(np.zeros(1), np.zeros(1), one, one, one, one, one, np.ones((1, 6)))
+    kernels.held_step(np.zeros(1), np.zeros(1), one, one, one, one, one, one,
+                      np.ones((1, 6)))
     return kernels
 
 
