@@ -66,6 +66,13 @@ demo: venv
 	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \
 	$(BIN)/piezo_experiment --waveform-params config/identify_steps.yaml --out $(OUT)/steps
 	$(BIN)/piezo_identify $(OUT)/steps --out $(OUT)/identified_steps.yaml
+	$(BIN)/piezo_identify test/data/real_stage_train.csv --out $(OUT)/identified_real_stage.yaml
+	$(BIN)/piezo_simulate $(OUT)/identified_real_stage.yaml test/data/real_stage_train.csv \
+		--out $(OUT)/predicted_real_stage.csv
+	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \
+	$(BIN)/piezo_experiment --params-file $(OUT)/identified_real_stage.yaml \
+		--waveform-params config/real_stage_sine.yaml --out $(OUT)/real_stage_twin
+	$(BIN)/piezo_report $(OUT)/real_stage_twin --out $(OUT)/real_stage_twin_report
 	@echo "make demo: bags, figures (PNG), results.md and results.csv, identified_*.yaml/.md are in $(OUT)"
 
 # benchmarks, not tests: tables printed and written under runs/bench (about 10 minutes;

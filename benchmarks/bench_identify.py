@@ -1,6 +1,6 @@
 """Identification: fit wall time and each parameter's error, on synthetic recordings
-(Radau on a continuous drive, parameters other than Table 1) and on bags recorded
-through the nodes."""
+(Radau on a continuous drive, parameters other than Table 1), on bags recorded
+through the nodes, and the real stage's recording by piezo_identify's default."""
 from __future__ import annotations
 
 import subprocess
@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from reference import triangles_recorded  # noqa: E402
 
 from benchmarks.common import untimed_in_parallel, write_table  # noqa: E402
-from piezo_ros.core.identify.data import read_bag  # noqa: E402
+from piezo_ros.core.identify.data import read_bag, read_csv  # noqa: E402
 from piezo_ros.core.identify.fit import Record, fit, rms_percent  # noqa: E402
 from piezo_ros.core.identify.simulate import Events, Sampled, displacement  # noqa: E402
 from piezo_ros.core.model.params import StageParams  # noqa: E402
@@ -105,7 +105,36 @@ def simulator(u: np.ndarray, dt: float) -> None:
                 f'where it was set), i.e. <= {EXP_PASSES:g} np.exp passes per sample.')
 
 
+def real_stage() -> None:
+    """piezo_identify's default (auto) on the real stage's recording: each candidate's fit
+    and held-back error, and the whole identification's wall time."""
+    from piezo_ros.core.identify.models import identify
+
+    record = read_csv(REPO / 'test' / 'data' / 'real_stage_train.csv')
+    warm = np.linspace(0.0, 50.0, 100)
+    for p in (StageParams(creep_gains=(1e-8,), creep_time_constants_s=(0.1,)),
+              StageParams(hysteresis='prandtl_ishlinskii', pi_thresholds=(5.0,),
+                          pi_weights=(1e-7,))):
+        displacement(p, Sampled(warm, 1e-3))  # the kernels loaded, not timed
+    started = time.perf_counter()
+    chosen, compared = identify([record])
+    wall = time.perf_counter() - started
+    rows = [[c.model, f'{max(c.rms.values()):.4f}', f'{c.held_back_rms:.4f}',
+             f'{c.wall_s:.2f}', c.evaluations, 'chosen' if c.model == chosen.model else '', '']
+            for c in compared]
+    rows.append(['auto: the three, then the choice refitted on all', '', '', f'{wall:.2f}',
+                 sum(c.evaluations for c in compared) + chosen.evaluations, chosen.model,
+                 '<= 10 s for 30 000 samples'])
+    write_table('identify_real', 'Identification of a real stage (30 000 samples, 5 kHz)',
+                ['model', 'fit RMS [% of range]', 'held-back RMS [%]', 'wall [s]',
+                 'evaluations', 'chosen', 'target'], rows,
+                'test/data/real_stage_train.csv (a real stage, 0 to 6 s); each candidate '
+                'fitted on the first 80 % and judged on the last 20 % (after a constant '
+                'offset), as piezo_identify --model auto does; the kernels loaded before.')
+
+
 def main() -> None:
+    real_stage()
     mixed, one = (60.0, 100.0, 80.0, 70.0, 90.0), (80.0, 90.0, 100.0)
     fine, *single = untimed_in_parallel(_clean, [10000.0] + [1000.0] * 3,
                                         [mixed] + [(a,) * 5 for a in one])

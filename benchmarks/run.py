@@ -20,7 +20,8 @@ def main() -> None:
         print(f'[{part.__module__}.{part.__name__}: {time.monotonic() - begun:.0f} s]\n')
     names = ('model_accuracy', 'step_cost', 'kernels_compile', 'joints_model', 'node_timing',
              'joints', 'latency', 'flood', 'recorder', 'crash_window', 'startup', 'late_joiner',
-             'closed_loop', 'identification_simulator', 'identification', 'lockstep')
+             'closed_loop', 'identification_simulator', 'identification', 'identify_real',
+             'lockstep')
     (OUT / 'README.md').write_text('# Benchmark results\n\n' + '\n'.join(
         (OUT / f'{n}.md').read_text() for n in names))
     print(f'tables written to {OUT}/ in {time.monotonic() - started:.0f} s')
