@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -20,17 +21,20 @@ SERVO_PARAMS = dict(servo=True, kp=GAINS.kp, ki=GAINS.ki, sensor_noise_rms_m=2e-
                     compensator_alpha=0.41)
 
 
-def twin(targets: dict[int, float], steps: int) -> np.ndarray:
-    """The offline twin: the same servo on the core's stage, a target given after the
-    control step of the tick it was sent after (it acts from the next step)."""
-    stage = PiezoStage(StageParams(), 1e-3)
-    servo = Servo([StageParams(alpha=0.41)], GAINS, [-30.0], [150.0], 1e-3, True, SENSOR)
+def twin(targets: dict[int, float], steps: int, every: int = 1) -> np.ndarray:
+    """The offline twin: the same servo on the core's stage, both stepping every
+    (1 ms / every), x taken each ms; a target given after the control step of the tick it
+    was sent after (it acts from the next servo step)."""
+    dt = 1e-3 / every
+    stage = PiezoStage(StageParams(), dt)
+    servo = Servo([StageParams(alpha=0.41)], GAINS, [-30.0], [150.0], dt, True, SENSOR)
     servo.engage(stage.u, stage.x)
     x = [stage.x[0]]
     for k in range(1, steps + 1):
-        stage.advance()
+        for _ in range(every):
+            stage.advance()
+            stage.apply(servo.step(stage.x))
         x.append(stage.x[0])
-        stage.apply(servo.step(stage.x))
         if k in targets:
             servo.target[:] = targets[k]
     return np.array(x)
@@ -57,6 +61,30 @@ def test_the_servo_under_sim_time_equals_its_offline_twin():
     assert np.max(np.abs(x - want)) <= 1e-9 * 37e-6
     assert abs(x[-1] - 5e-6) <= 0.01 * 5e-6  # and it tracks
     assert stage.runner.servo.compensator[0].alpha == 0.41
+
+
+def test_a_servo_at_its_own_rate_equals_its_offline_twin():
+    """servo_rate_hz 20 kHz under a 1 kHz rate_hz: the servo, its sensor and the model step
+    20 times per tick, joint_states stay at 1 kHz, and equal the twin stepping at 20 kHz."""
+    targets = {1: 20e-6, 60: 35e-6, 61: 36e-6, 120: 5e-6}
+    states, stage = run_servo(targets, 160, servo_rate_hz=20000.0)
+    x = np.array(states.position)[:, 0]
+    assert x.size == 161  # one sample per ms
+    want = twin(targets, 160, every=20)
+    assert np.max(np.abs(x - want)) <= 1e-9 * 37e-6
+    assert np.max(np.abs(x - twin(targets, 160))) > 1e-3 * 37e-6  # not the 1 kHz servo
+    assert stage.runner.servo_period_ns == 50_000
+
+
+def test_a_servo_rate_that_is_not_a_multiple_of_the_rate_is_refused():
+    from piezo_ros.core.model.params import ParameterError
+    from piezo_ros.nodes.stage import servo_every
+    assert servo_every(0.0, 1000.0) == 1 and servo_every(20000.0, 1000.0) == 20
+    for bad in (1500.0, 60000.0, 500.0, float('nan')):
+        with pytest.raises(ParameterError, match='whole multiple of rate_hz'):
+            servo_every(bad, 1000.0)
+    with pytest.raises(ParameterError, match='whole number of nanoseconds'):
+        servo_every(6000.0, 3000.0)  # 333 333 ns / 2
 
 
 def test_a_held_target_settles_within_a_hundredth_of_a_percent():

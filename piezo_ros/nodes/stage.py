@@ -37,11 +37,18 @@ from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
 from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
+SERVO_RATE_HZ_MAX = 50000.0  # a piezo controller's servo cycle: 20 us
 PER_JOINT = ' (a number for every joint, or an array with one per joint)'
 
 
 def _dynamic(description: str) -> ParameterDescriptor:
     return ParameterDescriptor(description=description + PER_JOINT, dynamic_typing=True)
+
+
+def _elements(description: str, shared: str | None = None) -> ParameterDescriptor:
+    joints = (f' (one list for every joint, or one after another per joint, as many each as '
+              f'{shared})' if shared else ' (shared by the joints)')
+    return ParameterDescriptor(description=description + joints, dynamic_typing=True)
 
 
 PARAMETERS = (
@@ -77,6 +84,10 @@ _GAINS = PidGains()
 SERVO = (
     ('servo', False, describe('close the loop on the position sensor: targets from position '
                               'and joint_commands position [m]; voltage commands refused')),
+    ('servo_rate_hz', 0.0, describe(
+        'servo: the rate the servo, the sensor and the model run at [Hz], a whole multiple of '
+        f'rate_hz up to {SERVO_RATE_HZ_MAX:g}; 0.0 = rate_hz (joint_states keep rate_hz)',
+        0.0, SERVO_RATE_HZ_MAX)),
     ('feedforward', True, describe('servo: add the inverse hysteresis of the compensator')),
     ('kp', _GAINS.kp, describe('servo: proportional gain [V/m]')),
     ('ki', _GAINS.ki, describe('servo: integral gain [V/(m s)]')),
@@ -139,6 +150,26 @@ class Config:
     gains: PidGains
     sensor: SensorModel
     compensator: tuple[StageParams, ...]
+    servo_every: int = 1  # servo steps per tick
+
+
+def servo_every(servo_rate_hz: float, rate_hz: float) -> int:
+    """Servo steps per tick of a servo at servo_rate_hz (0: rate_hz).
+
+    Raises:
+        ParameterError: If it is not a whole multiple of rate_hz, within SERVO_RATE_HZ_MAX,
+            of whole nanoseconds.
+    """
+    if servo_rate_hz == 0.0:
+        return 1
+    every = round(servo_rate_hz / rate_hz) if math.isfinite(servo_rate_hz) else 0
+    if not (rate_hz <= servo_rate_hz <= SERVO_RATE_HZ_MAX and every >= 1
+            and abs(every * rate_hz - servo_rate_hz) <= 1e-9 * servo_rate_hz
+            and _period_ns(rate_hz) % every == 0):
+        raise ParameterError(f'servo_rate_hz must be 0.0 or a whole multiple of rate_hz '
+                             f'({rate_hz:g} Hz) up to {SERVO_RATE_HZ_MAX:g} Hz, of a whole '
+                             f'number of nanoseconds, got {servo_rate_hz}')
+    return every
 
 
 def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
@@ -150,7 +181,7 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
     sensor = SensorModel(values['sensor_noise_rms_m'], values['sensor_resolution_m'],
                          values['sensor_bandwidth_hz'], values['sensor_seed'])
     return Config(params, rate_hz, limits, bool(values['servo']), bool(values['feedforward']),
-                  gains, sensor, compensator)
+                  gains, sensor, compensator, servo_every(values['servo_rate_hz'], rate_hz))
 
 
 class PiezoStageNode(Node):
@@ -428,10 +459,11 @@ class PiezoStageNode(Node):
                                                           raw=True)
         old = self._runner.servo
         servo = Servo(config.compensator, config.gains, self._filter.voltage_min,
-                      self._filter.voltage_max, self._runner.period_ns * 1e-9,
+                      self._filter.voltage_max,
+                      self._runner.period_ns // config.servo_every * 1e-9,
                       config.feedforward, config.sensor)
-        servo.target[:] = old.target if old is not None else self._runner.stage.x
-        self._runner.engage(servo)
+        servo.target[:] = old.target if old is not None else self._runner.stage.position
+        self._runner.engage(servo, config.servo_every)
         if old is None:
             self.get_logger().info('servo on: holding the present position until a target '
                                    'comes')

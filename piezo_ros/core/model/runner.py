@@ -60,6 +60,7 @@ class StageRunner:
         self.stage = stage
         self.servo: Controller | None = None
         self._period_ns = int(period_ns)
+        self._servo_every = 1  # servo steps per period
         self.stage.configure(dt=self._period_ns * 1e-9)
         self._t_ns: int | None = None
         self._origin_ns = 0
@@ -95,12 +96,25 @@ class StageRunner:
         the servo samples them at its steps."""
         self._queue(t_ns, (TARGET, np.asarray(position, float), joints))
 
-    def engage(self, servo: Controller | None) -> None:
+    @property
+    def servo_period_ns(self) -> int:
+        """The servo's step [ns]: the period over servo_every."""
+        return self._period_ns // self._servo_every
+
+    def engage(self, servo: Controller | None, every: int = 1) -> None:
         """Close the loop with servo from the model's time on (bumpless: it takes over the
-        held voltages), or open it (None: the last voltages stay held)."""
+        held voltages), stepping it every (period / every), or open it (None: the last
+        voltages stay held).
+
+        Raises:
+            ValueError: If every does not divide the period into whole nanoseconds.
+        """
+        if every < 1 or self._period_ns % every:
+            raise ValueError(f'a servo {every} times per period of {self._period_ns} ns: the '
+                             'servo step must be a whole number of nanoseconds')
         if servo is not None:
-            servo.engage(self.stage.u, self.stage.x)
-        self.servo = servo
+            servo.engage(self.stage.u, self.stage.position)
+        self.servo, self._servo_every = servo, every
 
     def _queue(self, t_ns: int, item: tuple) -> None:
         if self._pending and t_ns < self._pending[-1][0]:
@@ -194,17 +208,21 @@ class StageRunner:
         while self._pending and self._pending[0][0] < t_ns:
             at_ns, kind, values, joints = self._pending.popleft()
             if kind == TARGET:  # sampled at the servo's next step: no partial step to it
-                at_ns -= (at_ns - self._origin_ns) % self._period_ns
+                at_ns -= (at_ns - self._origin_ns) % self._grid_ns()
             self._move_to(at_ns)
             self._do(kind, values, joints)
         self._move_to(t_ns)
 
+    def _grid_ns(self) -> int:
+        """The step of the grid the model moves on: the servo's while it runs."""
+        return self._period_ns if self.servo is None else self.servo_period_ns
+
     def _move_to(self, t_ns: int) -> None:
-        """Advance the model exactly to t_ns: in whole steps from grid point to grid point,
-        by exact partial steps off the grid."""
+        """Advance the model exactly to t_ns: in whole steps from grid point to grid point
+        (the servo's, while it runs), by exact partial steps off the grid."""
         if t_ns <= self._t_ns:
             return
-        period = self._period_ns
+        period = self._grid_ns()
         off = (self._t_ns - self._origin_ns) % period
         if off:  # back onto the grid first
             to = min(t_ns, self._t_ns + period - off)
@@ -218,13 +236,20 @@ class StageRunner:
             # year ahead: days): its last voltages held over the jump (exact), then it takes
             # over anew from where the stage is, without a kick
             self.servo_jumps += 1
-            self.stage.advance(whole)
+            if period == self._period_ns:
+                self.stage.advance(whole)
+            else:
+                self.stage.advance_by(whole * period * 1e-9)
             self._t_ns += whole * period
-            self.servo.engage(self.stage.u, self.stage.x)
+            self.servo.engage(self.stage.u, self.stage.position)
             self._control()
         elif whole and self.servo is not None:  # the servo acts at every step
+            step_s = period * 1e-9
             for _ in range(whole):
-                self.stage.advance()
+                if period == self._period_ns:
+                    self.stage.advance()
+                else:
+                    self.stage.advance_by(step_s)
                 self._t_ns += period
                 self._control()
         elif whole:

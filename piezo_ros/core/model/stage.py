@@ -154,15 +154,65 @@ class PiezoStage:
     @property
     def state(self) -> StageState:
         """Current state (copies)."""
-        return StageState(self.x.copy(), self.v.copy(), self.z.copy(), self.u.copy())
+        return StageState(self.x.copy(), self.v.copy(), self.z.copy(), self.u.copy(),
+                          self.creep.copy() if self.creep.size else None)
 
     def set_state(self, state: StageState) -> None:
-        """Replace the state (for example to restore a checkpoint)."""
-        rows = np.empty((5, self.joints))  # filled row by row: cheaper than broadcast_to
-        for row, f in zip((0, 1, 3, 4), 'xvzu'):
+        """Replace the state (for example to restore a checkpoint).
+
+        Raises:
+            ParameterError: If its hysteresis or creep state has another shape than the
+                model's (a state at rest fits any model).
+        """
+        rows = np.empty((4, self.joints))  # filled row by row: cheaper than broadcast_to
+        for row, f in zip((0, 1, 3), 'xvu'):
             rows[row] = getattr(state, f)
+        z = self._fitted('hysteresis', state.z, self._hysteresis.rest())
+        creep = self._fitted('creep', state.creep, np.zeros((self.joints, self._elements)))
         self._set_xv(rows[:3])
-        self.z, self.u = rows[3], rows[4]
+        self.u, self.z, self.creep = rows[3], z, creep
+
+    def _fitted(self, what: str, given: np.ndarray | None, rest: np.ndarray) -> np.ndarray:
+        """given as the model's state, copied; rest where it is None or zero (at rest)."""
+        if given is None:
+            return rest
+        given = np.array(given, float)
+        if given.shape == rest.shape or given.ndim == 0 or (given.ndim == rest.ndim == 1
+                                                            and given.size == 1):
+            return np.broadcast_to(given, rest.shape).copy()
+        if not given.any():
+            return rest
+        raise ParameterError(f'a {what} state of shape {given.shape} for a model of '
+                             f'{rest.shape}')
+
+    @property
+    def at_rest(self) -> bool:
+        """x = v = 0, 0 V, and the hysteresis and creep at rest on every joint."""
+        return not (self.x.any() or self.v.any() or self.u.any() or self.z.any()
+                    or self.creep.any())
+
+    @property
+    def position(self) -> np.ndarray:
+        """The measured position of each joint [m]: x, plus the creep and the sensor offset
+        where the model has them (x itself where not)."""
+        if self._plain_output:
+            return self.x
+        position = self.x + self._offset
+        if self._creep_model is not None:
+            position += self.creep.sum(axis=1)
+        return position
+
+    @property
+    def rate(self) -> np.ndarray:
+        """d position / dt of each joint [m/s] (v itself where the model has no creep)."""
+        if self._creep_model is None:
+            return self.v
+        return self.v + self._creep_model.rate(self.creep, self.u)
+
+    @property
+    def hysteresis_output(self) -> np.ndarray:
+        """The hysteresis term z of each joint [m]."""
+        return self._hysteresis.output(self.z)
 
     def _set_xv(self, s: np.ndarray) -> None:
         """x and v as the first two rows of s, the force's room the third, so that a step
@@ -172,12 +222,12 @@ class PiezoStage:
         self.x, self.v = s[0], s[1]
 
     def reset(self) -> None:
-        """Return to rest: x = v = 0, u = 0 and the hysteresis's rest state on every joint."""
+        """Return to rest: x = v = 0, u = 0, the hysteresis and creep at rest on every joint."""
         self.set_state(StageState.rest(self.joints))
-        self.z = self._hysteresis.rest()
 
     def configure(self, params: Joints | None = None, dt: float | None = None) -> None:
-        """Change parameters (as many joints as before) and/or step length, keeping the state."""
+        """Change parameters (as many joints as before) and/or step length, keeping the
+        state (a change of hysteresis model or of creep elements starts those at rest)."""
         if params is not None:
             joints = as_joints(params)
             if hasattr(self, '_params') and len(joints) != self.joints:
@@ -209,6 +259,7 @@ class PiezoStage:
             # a sum of voltages that cannot overflow, nor leave the normal range above 2e-37 V
             self._scaled = np.full(len(joints), 2.0 ** -900)
         self._dt = self._dt if dt is None else _check_dt(dt)
+        self._by: tuple[float, Zoh | None] = (math.nan, None)  # advance_by's last
         self._zoh = self._zohs.at(self._dt)
         self._step_matrix = _step_matrix(self._zoh)
         self._table = _table(self._zoh, self.joints)
@@ -261,7 +312,9 @@ class PiezoStage:
             ParameterError: If duration_s is not a finite number >= 0 (the state stays).
         """
         if 0.0 < duration_s < math.inf:
-            self._advance(self._zohs.at(duration_s))
+            if duration_s != self._by[0]:  # a servo's substeps repeat one duration
+                self._by = (duration_s, self._zohs.at(duration_s))
+            self._advance(self._by[1], duration_s)
         elif duration_s != 0.0:
             raise ParameterError(f'duration_s must be a finite number of seconds >= 0, got '
                                  f'{duration_s!r}')
