@@ -122,6 +122,43 @@ def test_switching_the_servo_on_and_off_is_bumpless():
         assert probe.states.effort[-1][0] == held  # and none when it opens
 
 
+def test_a_compensator_from_a_parameter_file_is_switched_in_bumpless(tmp_path):
+    """compensator_params_file at run time: a missing file, a file without the stage's
+    joint, a model with no inverse are refused in one line and change nothing; an
+    identified model's file takes over without a jump of the voltage."""
+    from piezo_ros.core.identify.report import params_yaml
+    fitted = StageParams(d=1.0e-6, creep_gains=(4e-8,), creep_time_constants_s=(0.05,),
+                         hysteresis='prandtl_ishlinskii', pi_thresholds=(4.0, 20.0),
+                         pi_weights=(1e-7, 2e-7))
+    good, other, flat = tmp_path / 'fit.yaml', tmp_path / 'xy.yaml', tmp_path / 'flat.yaml'
+    good.write_text(params_yaml([fitted], None, ['a recording']))
+    other.write_text(params_yaml([fitted, fitted], ['x', 'y'], ['a recording']))
+    flat.write_text(params_yaml([fitted.with_values(pi_weights=(5e-7, 5e-7))], None, ['r']))
+    with started(**SERVO_PARAMS) as (g, stage, probe):
+        client = AsyncParameterClient(probe.node, 'piezo_stage')
+        assert client.wait_for_services(timeout_sec=5.0)
+        position = probe.node.create_publisher(Float64, 'position', 10)
+        g.wait_for(lambda: position.get_subscription_count() > 0, what='position matched')
+        position.publish(Float64(data=15e-6))
+        g.wait_for(lambda: stage.runner.pending > 0, what='the target')
+        for k in range(1, 151):
+            probe.tick(T0_NS + k * P_NS)
+        before = stage.runner.servo.compensator
+        for path, reason in ((tmp_path / 'missing.yaml', 'not a parameter file'),
+                             (other, "no joint 'piezo'"), (flat, 'no unique inverse')):
+            [result] = set_params(g, client, compensator_params_file=str(path))
+            assert not result.successful and reason in result.reason, result.reason
+            assert len(result.reason.splitlines()) == 1
+            assert stage.runner.servo.compensator is before
+        [result] = set_params(g, client, compensator_params_file=str(good))
+        assert result.successful, result.reason
+        assert stage.runner.servo.compensator == (fitted,)
+        for k in range(151, 171):
+            probe.tick(T0_NS + k * P_NS)
+        u = np.array(probe.states.effort)[:, 0]
+        assert np.max(np.abs(np.diff(u[145:160]))) < 0.05  # the new model takes over smoothly
+
+
 def test_out_of_reach_targets_are_clamped_and_flagged_and_bad_ones_refused():
     with started(**SERVO_PARAMS) as (g, stage, probe):
         position = probe.node.create_publisher(Float64, 'position', 10)

@@ -15,31 +15,20 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from piezo_ros.core.identify.data import VOLTS_MAX, InputError, check_grid, read_columns
 from piezo_ros.core.identify.simulate import HOLDS, Sampled, displacement
-from piezo_ros.core.model.params import (ParameterError, StageParams, joint_params,
-                                         validate_joint_names)
-from piezo_ros.core.paramfile import node_parameters
-
-NODE = 'piezo_stage'  # whose parameters the file gives
+from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.paramfile import stage_joints
 MIN_SAMPLES = 2
 
 
 def _params(path: Path, joint: str | None) -> StageParams:
     """The stage parameters of one joint of a parameter file (Table 1 where it is silent)."""
     try:
-        document = yaml.safe_load(path.read_text())
-        values = node_parameters(document, NODE)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f'{path}: not a parameter file piezo_stage reads ({reason})') from None
-    try:
-        names = validate_joint_names(values.get('joint_names', ['piezo']))
-        joints = joint_params(values, names)
+        names, joints = stage_joints(path)
     except ParameterError as exc:
-        raise InputError(f'{path}: {exc}') from None
+        raise InputError(str(exc)) from None
     if joint is None and len(names) > 1:
         raise InputError(f'{path}: {len(names)} joints ({", ".join(names)}); choose one with '
                          '--joint')

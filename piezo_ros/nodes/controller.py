@@ -13,7 +13,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from piezo_ros.core import names
 from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, decode_float64, float64_multi_array
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import SLEW_NONE_V_PER_S, Servo, servo_settings
+from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S, Servo,
+                                          check_compensator, servo_settings)
 from piezo_ros.core.model.params import (PHYSICAL, STROKE_MAX_M, VOLTAGE_MAX_V, VOLTAGE_MIN_V,
                                          ParameterError, StageParams, joint_limits)
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
@@ -23,6 +24,9 @@ from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.spin import run
 
 _D, _G = StageParams(), PidGains()
+# the servo's nominal period (the stage's default rate): the PID takes each sample's own
+# interval from the stamps; a creep compensator advances by it between samples
+PERIOD_S = 1e-3
 PARAMETERS = (
     ('feedforward', True, describe('add the inverse hysteresis of the compensator')),
     ('kp', _G.kp, describe('proportional gain [V/m]')),
@@ -33,6 +37,7 @@ PARAMETERS = (
     ('voltage_min', VOLTAGE_MIN_V, describe('lowest voltage to command [V], as the stage\'s')),
     ('voltage_max', VOLTAGE_MAX_V, describe('highest voltage to command [V], as the stage\'s')),
     ('stale_periods', 10, describe('feedback missing this many periods is stale')),
+    (COMPENSATOR_FILE[0], COMPENSATOR_FILE[1], describe(COMPENSATOR_FILE[2])),
 ) + tuple((f'compensator_{n}', getattr(_D, n), describe(
     f'the controller\'s model of the stage, {n} (a number, or one per joint)'))
     for n in PHYSICAL)
@@ -42,6 +47,7 @@ def _check(values: dict[str, Any], joint_names: list[str]):
     """Validate a full parameter set; raises ParameterError with the reason."""
     compensator, gains = servo_settings(values, joint_names)
     limits = joint_limits(values, len(joint_names))
+    check_compensator(compensator, PERIOD_S, *limits)
     if not 1 <= values['stale_periods'] <= 10**6:
         raise ParameterError(f'stale_periods must be in [1, 1e6], got {values["stale_periods"]}')
     return compensator, gains, limits
@@ -107,7 +113,7 @@ class ControllerNode(Node):
     def _make(self, joints: list[str]) -> Servo:
         values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
         compensator, gains, (low, high) = _check(values, joints)
-        return Servo(compensator, gains, np.array(low), np.array(high), 1e-3,
+        return Servo(compensator, gains, np.array(low), np.array(high), PERIOD_S,
                      bool(values['feedforward']))
 
     def _on_feedback(self, data: bytes) -> None:

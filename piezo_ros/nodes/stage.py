@@ -19,8 +19,8 @@ from piezo_ros.core import names
 from piezo_ros.core.cdr import (UNDECODABLE, JointStateDecoder, JointStateEncoder,
                                 decode_float64, decode_float64_multi_array)
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import (SLEW_NONE_V_PER_S, SensorModel, Servo,
-                                          servo_settings)
+from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S, SensorModel,
+                                          Servo, check_compensator, servo_settings)
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, STROKE_MAX_M,
                                          VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
@@ -100,6 +100,7 @@ SERVO = (
     ('sensor_resolution_m', 0.0, describe('sensor quantisation step [m], 0 = none')),
     ('sensor_bandwidth_hz', 0.0, describe('sensor first-order bandwidth [Hz], 0 = none')),
     ('sensor_seed', 0, describe('seed of the sensor noise')),
+    (COMPENSATOR_FILE[0], COMPENSATOR_FILE[1], describe('servo: ' + COMPENSATOR_FILE[2])),
 ) + tuple((f'compensator_{n}', getattr(_DEFAULTS, n), _dynamic(
     f'servo: the compensator\'s model, {n} (Table 1, as the plant, unless set)'))
     for n in PHYSICAL)
@@ -178,10 +179,12 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
     limits = joint_limits(values, len(joint_names))
     check_finite_model(params, joint_names, *limits, 1.0 / rate_hz)
     compensator, gains = servo_settings(values, joint_names)
+    every = servo_every(values['servo_rate_hz'], rate_hz)
+    check_compensator(compensator, 1.0 / rate_hz / every, *limits)
     sensor = SensorModel(values['sensor_noise_rms_m'], values['sensor_resolution_m'],
                          values['sensor_bandwidth_hz'], values['sensor_seed'])
     return Config(params, rate_hz, limits, bool(values['servo']), bool(values['feedforward']),
-                  gains, sensor, compensator, servo_every(values['servo_rate_hz'], rate_hz))
+                  gains, sensor, compensator, every)
 
 
 class PiezoStageNode(Node):

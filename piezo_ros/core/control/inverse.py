@@ -186,3 +186,153 @@ class InverseHysteresis:
         for k, row in enumerate(y.reshape(y.shape[0], -1)):
             out[k] = self.step(row)
         return out if y.ndim == 2 else out[:, 0] if self.u.size == 1 else out
+
+
+class InverseModel:
+    """The inverse of any model the stage runs (Prandtl-Ishlinskii stops, a quadratic term,
+    creep, a sensor offset; Bouc-Wen too), voltage after voltage: each step's voltage is the
+    root of y(u) = d u + d_quadratic u^2 - z(u) + sum c_i(u) + sensor_offset, with z after
+    the increment to u and each creep element after a step of dt_s with u held (c ->
+    a c + g (1 - a) u). y increases with u between slope bounds over the voltage range, which
+    bracket the root; regula falsi (Illinois) finds it to round-off, or ArithmeticError.
+
+    The same interface as InverseHysteresis, which stays the classical model's (cheaper).
+    """
+
+    def __init__(self, joints: Sequence[StageParams], dt_s: float, voltage_min: np.ndarray,
+                 voltage_max: np.ndarray, tolerance: float = 1e-14) -> None:
+        from piezo_ros.core.model.stage import Creep, hysteresis_of
+
+        joints = tuple(joints)
+        self._h = hysteresis_of(joints)
+        self._d = np.array([p.d for p in joints])
+        self._q = np.array([p.d_quadratic for p in joints])
+        self._offset = np.array([p.sensor_offset for p in joints])
+        self._creep = Creep(joints) if any(p.creep_gains for p in joints) else None
+        lo = np.broadcast_to(np.asarray(voltage_min, float), self._d.shape)
+        hi = np.broadcast_to(np.asarray(voltage_max, float), self._d.shape)
+        u_peak = np.maximum(np.abs(lo), np.abs(hi))
+        creep_slope = np.zeros(self._d.shape)
+        if self._creep is not None:
+            share = -np.expm1(-dt_s / self._creep.time_constants_s)
+            creep_slope = (self._creep.gains * share).sum(axis=1)
+            self._decay = np.exp(-dt_s / self._creep.time_constants_s)
+        self._slope_min = np.empty(self._d.shape)
+        self._slope_max = np.empty(self._d.shape)
+        for j, p in enumerate(joints):
+            if p.hysteresis == 'prandtl_ishlinskii':
+                low, high = p.d - math.fsum(p.pi_weights), p.d
+            else:
+                low, high = p.d * (1.0 - monotonicity(p)), p.d
+            quadratic = 2.0 * abs(p.d_quadratic) * u_peak[j]
+            self._slope_min[j] = low - quadratic + min(creep_slope[j], 0.0)
+            self._slope_max[j] = high + quadratic + max(creep_slope[j], 0.0)
+            if not self._slope_min[j] > 0.0:
+                raise ParameterError(
+                    f'joint {j}: the model is not strictly increasing in the voltage over '
+                    f'[{lo[j]:g}, {hi[j]:g}] V (its slope may fall to {self._slope_min[j]:.3g} '
+                    'm/V), so it has no unique inverse')
+        self._tolerance = tolerance
+        self.iterations = 0
+        self.reset()
+
+    def reset(self, u: np.ndarray | None = None, z: np.ndarray | None = None) -> None:
+        """Start again from rest (the hysteresis and creep at rest), at voltages u."""
+        self.u = np.zeros(self._d.shape) if u is None else np.array(u, float)
+        self.z = self._h.rest() if z is None else np.array(z, float)
+        self.c = None if self._creep is None else self._creep.rest()
+
+    def output(self, u: np.ndarray) -> np.ndarray:
+        """y if the voltage went from the current one to u (and were held for a step)."""
+        u = np.broadcast_to(np.asarray(u, float), self._d.shape)
+        y = self._d * u + self._q * u * u - self._h.output(self._h.update(self.z, u - self.u))
+        y += self._offset
+        if self.c is not None:
+            target = self._creep.gains * u[:, None]
+            y += (target + (self.c - target) * self._decay).sum(axis=1)
+        return y
+
+    def solve(self, y: np.ndarray) -> np.ndarray:
+        """The voltages that bring y(u) to y [m] from the current state.
+
+        Raises:
+            ParameterError: If a target is NaN or infinite.
+            ArithmeticError: If a root was not found to tolerance.
+        """
+        y = np.asarray(y, float)
+        if not np.isfinite(y).all():
+            raise ParameterError(f"the inverse's targets must be finite, got {y.tolist()}")
+        y = np.broadcast_to(y, self._d.shape)
+        gap = y - self.output(self.u)
+        a, b = self.u + gap / self._slope_max, self.u + gap / self._slope_min
+        fa, fb = self.output(a) - y, self.output(b) - y
+        side = np.zeros(self._d.shape)  # Illinois: which end was kept last, to halve it
+        u = a.copy()
+        for i in range(1, MAX_ITERATIONS + 1):
+            denominator = fb - fa
+            secant = b - fb * (b - a) / np.where(denominator != 0.0, denominator, 1.0)
+            u = np.where(fa == 0.0, a, np.where(fb == 0.0, b, np.where(
+                denominator != 0.0, secant, 0.5 * (a + b))))
+            done = (fa == 0.0) | (fb == 0.0) | (
+                np.abs(b - a) <= self._tolerance * (1.0 + np.abs(u)))
+            if np.all(done):
+                break
+            f = self.output(u) - y
+            same = np.sign(f) == np.sign(fb)  # the root lies between a and u
+            fa_new = np.where(same, np.where(side == 1.0, 0.5 * fa, fa), fb)
+            a_new = np.where(same, a, b)
+            side = np.where(same, 1.0, -1.0)
+            a, fa, b, fb = a_new, fa_new, u, f
+        else:
+            raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
+                                  f'iterations (bracket {np.max(np.abs(b - a)):.3g} V)')
+        self.iterations = max(self.iterations, i)
+        return u
+
+    def apply(self, u: np.ndarray) -> None:
+        """Move the compensator's state with the voltages applied (and held for a step)."""
+        u = np.broadcast_to(np.asarray(u, float), self._d.shape)
+        if not np.isfinite(u).all():
+            raise ParameterError(f"the inverse's values must be finite, got {u.tolist()}")
+        self.z = self._h.update(self.z, u - self.u)
+        if self.c is not None:
+            target = self._creep.gains * u[:, None]
+            self.c = target + (self.c - target) * self._decay
+        self.u = np.array(u)
+
+    def output_one(self, u: float) -> float:
+        return float(self.output(np.array([u]))[0])
+
+    def solve_one(self, y: float) -> float:
+        return float(self.solve(np.array([y]))[0])
+
+    def apply_one(self, u: float) -> None:
+        self.apply(np.array([u]))
+
+    def step(self, y: np.ndarray) -> np.ndarray:
+        """`solve` for y and `apply` the result."""
+        u = self.solve(y)
+        self.apply(u)
+        return u.copy()
+
+    def path(self, y: np.ndarray) -> np.ndarray:
+        """The voltages for each sample of y (samples x joints, or samples)."""
+        y = np.asarray(y, float)
+        out = np.empty(y.shape if y.ndim == 2 else (y.size, self.u.size))
+        for k, row in enumerate(y.reshape(y.shape[0], -1)):
+            out[k] = self.step(row)
+        return out if y.ndim == 2 else out[:, 0] if self.u.size == 1 else out
+
+
+def inverse_of(joints: Sequence[StageParams], dt_s: float, voltage_min: np.ndarray,
+               voltage_max: np.ndarray) -> InverseHysteresis | InverseModel:
+    """The compensator's inverse: the classical one for the paper's model, else the
+    general one.
+
+    Raises:
+        ParameterError: If the model has no unique inverse.
+    """
+    joints = tuple(joints)
+    if all(p.classical for p in joints):
+        return InverseHysteresis(joints)
+    return InverseModel(joints, dt_s, voltage_min, voltage_max)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezo_ros.core.control.inverse import InverseHysteresis
+from piezo_ros.core.control.inverse import inverse_of
 from piezo_ros.core.control.pid import Pid, PidGains
 from piezo_ros.core.model.params import ParameterError, StageParams
 
@@ -87,7 +87,8 @@ class Servo:
                  voltage_min: np.ndarray, voltage_max: np.ndarray, dt_s: float,
                  feedforward: bool = True, sensor: SensorModel = SensorModel()) -> None:
         self.compensator = tuple(compensator)
-        self.inverse = InverseHysteresis(self.compensator)  # refuses a non-invertible model
+        # refuses a model without a unique inverse
+        self.inverse = inverse_of(self.compensator, dt_s, voltage_min, voltage_max)
         self.pid = Pid(gains, voltage_min, voltage_max)
         self.voltage_min = np.asarray(voltage_min, float)
         self.voltage_max = np.asarray(voltage_max, float)
@@ -167,22 +168,45 @@ class Servo:
 SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)
 
 
+COMPENSATOR_FILE = (
+    'compensator_params_file', '',
+    "a piezo_stage parameter file (piezo_identify's output) whose model the compensator "
+    "takes, by joint name (a file of one joint: for every joint); '' = the compensator_* "
+    'values')
+
+
 def servo_settings(values: dict, joint_names: Sequence[str]
                    ) -> tuple[tuple[StageParams, ...], PidGains]:
-    """The compensator (from compensator_<name> values, numbers or per-joint lists) and the
-    gains of a servo, as nodes declare them.
+    """The compensator (from compensator_params_file, or the compensator_<name> values,
+    numbers or per-joint lists) and the gains of a servo, as nodes declare them.
 
     Raises:
-        ParameterError: If the compensator has no unique inverse or a gain is invalid.
+        ParameterError: If the compensator cannot be read, has no unique inverse (the
+            classical model; check_compensator checks any model) or a gain is invalid.
     """
     from piezo_ros.core.control.inverse import check_invertible
     from piezo_ros.core.model.params import PHYSICAL, joint_params
+    from piezo_ros.core.paramfile import compensator_joints
 
-    compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL},
-                               list(joint_names))
-    check_invertible(compensator)
+    if values.get('compensator_params_file'):
+        compensator = compensator_joints(values['compensator_params_file'], list(joint_names))
+    else:
+        compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL},
+                                   list(joint_names))
+        check_invertible(compensator)
     slew = values['slew_v_per_s']
     gains = PidGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
                      derivative_filter_s=values['derivative_filter_s'],
                      slew_v_per_s=math.inf if slew >= SLEW_NONE_V_PER_S else slew)
     return compensator, gains
+
+
+def check_compensator(compensator: Sequence[StageParams], dt_s: float,
+                      voltage_min: Sequence[float], voltage_max: Sequence[float]) -> None:
+    """Refuse a compensator whose model has no unique inverse over the voltage range.
+
+    Raises:
+        ParameterError: With the reason.
+    """
+    inverse_of(compensator, dt_s, np.asarray(voltage_min, float),
+               np.asarray(voltage_max, float))

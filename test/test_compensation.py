@@ -1,0 +1,133 @@
+"""The compensator of any model the stage runs: the general inverse against the model
+evaluated by definition, the Prandtl-Ishlinskii closed form, refusals, and a servo that
+compensates an identified model."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from piezo_ros.core import PiezoStage, StageParams
+from piezo_ros.core.control import PidGains
+from piezo_ros.core.control.inverse import InverseHysteresis, InverseModel, inverse_of
+from piezo_ros.core.control.servo import Servo, check_compensator
+from piezo_ros.core.identify.report import params_yaml
+from piezo_ros.core.model.hysteresis import pi_inverse
+from piezo_ros.core.model.params import ParameterError
+from piezo_ros.core.paramfile import compensator_joints
+from reference import reference_hysteresis
+
+DT = 1e-3
+LOW, HIGH = np.array([-150.0]), np.array([150.0])
+PLAYS = StageParams(d=1.0e-6, d_quadratic=-4e-10, sensor_offset=2e-7, creep_gains=(5e-8,),
+                    creep_time_constants_s=(0.05,), hysteresis='prandtl_ishlinskii',
+                    pi_thresholds=(4.0, 15.0, 33.0, 60.0),
+                    pi_weights=(1.0e-7, 2.0e-7, 5.0e-8, 1.2e-7))
+CREEPING = StageParams(alpha=0.33, beta=0.03, gamma=0.012, d_quadratic=2e-10,
+                       sensor_offset=-1.3e-6, creep_gains=(3e-8, 6e-8),
+                       creep_time_constants_s=(0.04, 0.9))
+
+
+def forward(p: StageParams, u: np.ndarray) -> np.ndarray:
+    """The model's quasi-static output after each held voltage, by definition: the stops
+    (clip of each stop's travel), or eq 12 by Radau along u (test/reference.py), plus the
+    creep elements' exact recurrence over each step and the offset."""
+    bouc_wen = reference_hysteresis(u, p) if p.hysteresis == 'bouc_wen' else None
+    y, stops, z, c, before = [], np.zeros(len(p.pi_thresholds)), 0.0, \
+        np.zeros(len(p.creep_gains)), 0.0
+    r, w = np.array(p.pi_thresholds), np.array(p.pi_weights)
+    g, tau = np.array(p.creep_gains), np.array(p.creep_time_constants_s)
+    for i, v in enumerate(u):
+        if bouc_wen is not None:
+            z = bouc_wen[i]
+        elif p.hysteresis == 'prandtl_ishlinskii':
+            stops = np.clip(stops + (v - before), -r, r)
+            z = float(np.dot(w, stops))
+        before = v
+        c = g * v + (c - g * v) * np.exp(-DT / tau)
+        y.append(p.d * v + p.d_quadratic * v * v - z + c.sum() + p.sensor_offset)
+    return np.array(y)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_the_inverse_of_plays_with_creep_is_exact(seed):
+    """forward(inverse(r)) = r to 1e-12 of range along a random feasible path."""
+    rng = np.random.default_rng(seed)
+    r = 2e-6 + np.cumsum(rng.normal(0.0, 1.5e-6, 300))
+    inverse = InverseModel([PLAYS], DT, LOW, HIGH)
+    u = inverse.path(r)
+    assert np.all((u > LOW) & (u < HIGH))
+    assert np.max(np.abs(forward(PLAYS, u) - r)) <= 1e-12 * max(np.ptp(r), 1e-6)
+
+
+def test_the_inverse_of_a_creeping_bouc_wen_is_exact():
+    r = 5e-6 + 20e-6 * np.sin(np.linspace(0.0, 9.0, 200)) ** 2
+    u = InverseModel([CREEPING], DT, LOW, HIGH).path(r)
+    assert np.max(np.abs(forward(CREEPING, u) - r)) <= 1e-9 * np.ptp(r)  # Radau's tolerance
+
+
+def test_the_plays_inverse_equals_the_closed_form():
+    """No creep, no quadratic term: the per-step root is the analytic inverse operator."""
+    p = StageParams(d=1.0e-6, hysteresis='prandtl_ishlinskii', pi_thresholds=(4.0, 15.0, 33.0),
+                    pi_weights=(1.0e-7, 2.0e-7, 5.0e-8))
+    y = np.cumsum(np.random.default_rng(3).normal(0.0, 2e-6, 300))
+    s, d_inv, w_inv = pi_inverse(p.pi_thresholds, p.pi_weights, p.d)
+    stops, before, want = np.zeros(3), 0.0, []
+    for target in y:
+        stops = np.clip(stops + (target - before), -s, s)
+        before = target
+        want.append(d_inv * target - float(np.dot(w_inv, stops)))
+    got = InverseModel([p], DT, LOW, HIGH).path(y)
+    assert np.max(np.abs(got - np.array(want))) <= 1e-12 * np.ptp(want)
+
+
+def test_the_paper_s_model_keeps_its_own_inverse():
+    assert isinstance(inverse_of([StageParams()], DT, LOW, HIGH), InverseHysteresis)
+    assert isinstance(inverse_of([PLAYS], DT, LOW, HIGH), InverseModel)
+
+
+@pytest.mark.parametrize('p, reason', [
+    (StageParams(d=1e-6, hysteresis='prandtl_ishlinskii', pi_thresholds=(5.0,),
+                 pi_weights=(1e-6,)), 'not strictly increasing'),
+    (StageParams(d=1e-6, d_quadratic=-5e-9), 'not strictly increasing')])
+def test_a_model_without_a_unique_inverse_is_refused(p, reason):
+    with pytest.raises(ParameterError, match=reason):
+        check_compensator([p], DT, LOW, HIGH)
+
+
+def test_a_servo_compensating_the_identified_model_tracks_it(tmp_path):
+    """The plant is a stiff Prandtl-Ishlinskii stage with creep; feedforward alone, with its
+    own model from a parameter file against the paper's: the matching one leaves only the
+    stage's dynamics (its lag 0.15 ms), a fifth or less."""
+    plant = PLAYS.with_values(k=3.0e7)
+    path = tmp_path / 'fit.yaml'
+    path.write_text(params_yaml([plant], None, ['a recording']))
+    (matching,) = compensator_joints(path, ['piezo'])
+    assert matching == plant
+    t = np.arange(3000) * DT
+    r = 1e-6 + 15e-6 * (1.0 - np.cos(2 * np.pi * 0.5 * t))
+    errors = {}
+    for name, model in (('matching', matching), ('paper', StageParams())):
+        stage = PiezoStage(plant, DT)
+        servo = Servo([model], PidGains(kp=0.0, ki=0.0), LOW, HIGH, DT)
+        servo.engage(stage.u, stage.position)
+        x = []
+        for target in r:
+            servo.target[:] = target
+            x.append(stage.position[0])
+            stage.step(servo.step(stage.position))
+        # a target is reached a step later; the integrator's take-over at engage holds a
+        # constant: the error's shape counts
+        errors[name] = np.std((np.array(x)[1:] - r[:-1])[500:])
+    assert errors['matching'] < 0.2 * errors['paper']
+
+
+def test_a_parameter_file_names_the_compensator_s_joints(tmp_path):
+    path = tmp_path / 'two.yaml'
+    path.write_text(params_yaml([PLAYS, PLAYS], ['x', 'y'], ['a recording']))
+    assert compensator_joints(path, ['y', 'x']) == (PLAYS, PLAYS)
+    with pytest.raises(ParameterError, match="no joint 'z'"):
+        compensator_joints(path, ['x', 'z'])
+    with pytest.raises(ParameterError, match='not a parameter file'):
+        compensator_joints(tmp_path / 'missing.yaml', ['x'])
