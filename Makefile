@@ -67,6 +67,10 @@ demo: venv
 	$(BIN)/piezo_experiment --waveform-params config/identify_steps.yaml --out $(OUT)/steps
 	$(BIN)/piezo_identify $(OUT)/steps --out $(OUT)/identified_steps.yaml
 	$(BIN)/piezo_identify test/data/real_stage_train.csv --out $(OUT)/identified_real_stage.yaml
+	$(BIN)/piezo_identify test/data/real_stage_train.csv --model bouc_wen \
+		--out $(OUT)/identified_real_stage_bouc_wen.yaml
+	$(BIN)/python -m piezo_ros.cli.closed_loop --out $(OUT)/real_stage_twin_tracking --twin \
+		$(OUT)/identified_real_stage.yaml $(OUT)/identified_real_stage_bouc_wen.yaml
 	$(BIN)/piezo_simulate $(OUT)/identified_real_stage.yaml test/data/real_stage_train.csv \
 		--out $(OUT)/predicted_real_stage.csv
 	@export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 100))}; \

@@ -18,8 +18,9 @@ from piezo_ros.cli.processes import (Terminated, cpu_seconds, raise_on_terminati
 from piezo_ros.core.analysis import figures
 from piezo_ros.core.analysis.closed_loop import (MISMATCHED, MODES, REFERENCES, SPAN_M,
                                                  experiments, longest_silence_s,
-                                                 markdown_table)
-from piezo_ros.core.model.params import StageParams
+                                                 markdown_table, twin_table)
+from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.paramfile import compensator_joints
 
 SECONDS = 4.0  # of the 1 kHz reference through the nodes; the first period is not counted
 
@@ -156,8 +157,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, required=True, help='directory to write into')
     parser.add_argument('--through-nodes', action='store_true',
                         help='also run the servo law through the nodes as processes (1 Hz)')
+    parser.add_argument('--twin', nargs=2, type=Path, metavar=('IDENTIFIED', 'CLASSICAL'),
+                        help='instead: track on the twin of a real stage (a piezo_identify '
+                             'file) with its own and a classical (--model bouc_wen) '
+                             'compensator; writes twin.md')
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.twin:
+        try:
+            (plant,), (classical,) = (compensator_joints(path, ['piezo']) for path in args.twin)
+        except ParameterError as exc:
+            print(f'closed_loop: {exc}', file=sys.stderr)
+            return 2
+        table = twin_table(plant, classical)
+        (args.out / 'twin.md').write_text(table)
+        print(table)
+        print(f'wrote {args.out / "twin.md"}')
+        return 0
     runs = experiments()
     table = markdown_table(runs)
     if args.through_nodes:

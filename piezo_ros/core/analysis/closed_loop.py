@@ -10,7 +10,7 @@ import numpy as np
 from piezo_ros.core.control import Pid, PidGains, RoundedTriangle, feedforward
 from piezo_ros.core.control.servo import Servo
 from piezo_ros.core.model.params import VOLTAGE_MAX_V, VOLTAGE_MIN_V, StageParams
-from piezo_ros.core.model.stage import PiezoStage
+from piezo_ros.core.model.stage import PiezoStage, simulate
 
 SPAN_M = 60e-6
 PLANT = StageParams()
@@ -130,4 +130,61 @@ def markdown_table(runs: list[Tracking]) -> str:
                          if (x.mode, x.frequency_hz, x.compensator) == (mode, f, c))
                 cells.append(f'{r.rms_percent():.4g} / {r.max_percent():.4g}')
         lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+TWIN_SPAN_M = 20e-6
+TWIN_MODES = ('open loop, linear gain', 'classical compensator', 'classical compensator + PID',
+              'identified compensator', 'identified compensator + PID',
+              'in-device servo at 20 kHz (identified + PID)')
+
+
+def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: float,
+                  mode: str, periods: int = 3, dt_s: float = 1e-3) -> Tracking:
+    """One mode on the identified twin of a real stage: a 0 -> 20 um rounded triangle
+    (from the twin's position at 0 V) sampled every dt_s; the compensators' feedforward is
+    the servo's (the inverse of the model's quasi-static output), with PID or without, the
+    last at twenty servo steps per sample."""
+    ref = RoundedTriangle(TWIN_SPAN_M, frequency_hz, 0.05 / frequency_hz)
+    n = int(round(periods / frequency_hz / dt_s))
+    t = np.arange(n) * dt_s
+    stage = PiezoStage(plant, dt_s)
+    stage.step(0.0)
+    r = ref.sample(t)[0] + stage.position[0]
+    low, high = np.array([-150.0]), np.array([150.0])
+    x = np.empty(n)
+    if mode == 'open loop, linear gain':
+        gain = float(simulate(np.linspace(0.0, 150.0, 300), dt_s, plant).displacement[-1]
+                     - stage.position[0]) / 150.0
+        for k in range(n):
+            x[k] = stage.position[0]
+            stage.step(np.clip((r[k] - r[0]) / gain, low, high))
+        return Tracking(mode, frequency_hz, 'twin', t, r, x)
+    every = 20 if mode.startswith('in-device servo at 20 kHz') else 1
+    gains = PidGains() if mode.endswith('PID') or every > 1 else PidGains(kp=0.0, ki=0.0)
+    model = classical if mode.startswith('classical') else plant
+    stage = PiezoStage(plant, dt_s / every)
+    stage.step(0.0)
+    servo = Servo([model], gains, low, high, dt_s / every)
+    servo.target[:] = stage.position  # taken over where it rests: no bias held
+    servo.engage(stage.u, stage.position)
+    for k in range(n):
+        x[k] = stage.position[0]
+        servo.target[:] = r[k]
+        for _ in range(every):
+            stage.step(servo.step(stage.position))
+    return Tracking(mode, frequency_hz, 'twin', t, r, x)
+
+
+def twin_table(plant: StageParams, classical: StageParams) -> str:
+    """RMS / max tracking error of each mode on the twin, at 1 and 10 Hz, in % of the span."""
+    lines = ['| mode | 1 Hz: RMS / max [%] | 10 Hz: RMS / max [%] |', '|---|---|---|']
+    for mode in TWIN_MODES:
+        cells = []
+        for f in (1.0, 10.0):
+            run = twin_tracking(plant, classical, f, mode)
+            e = run.error_m[run.time_s >= 1.0 / f]
+            cells.append(f'{100 * math.sqrt(float(np.mean(e ** 2))) / TWIN_SPAN_M:.3g} / '
+                         f'{100 * float(np.max(np.abs(e))) / TWIN_SPAN_M:.3g}')
+        lines.append(f'| {mode} | ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines) + '\n'

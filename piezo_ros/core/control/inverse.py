@@ -217,21 +217,29 @@ class InverseModel:
             share = -np.expm1(-dt_s / self._creep.time_constants_s)
             creep_slope = (self._creep.gains * share).sum(axis=1)
             self._decay = np.exp(-dt_s / self._creep.time_constants_s)
-        self._slope_min = np.empty(self._d.shape)
-        self._slope_max = np.empty(self._d.shape)
+        # y's slope along an increment: at least base - rise |z| (eq 12: dz/du <= alpha d +
+        # (beta - gamma) |z| where z moves towards zero, <= alpha d away from it; a stop's
+        # slope is 0 or 1), at most the top
+        self._base = np.empty(self._d.shape)
+        self._rise = np.zeros(self._d.shape)
+        self._top = np.empty(self._d.shape)
         for j, p in enumerate(joints):
-            if p.hysteresis == 'prandtl_ishlinskii':
-                low, high = p.d - math.fsum(p.pi_weights), p.d
-            else:
-                low, high = p.d * (1.0 - monotonicity(p)), p.d
             quadratic = 2.0 * abs(p.d_quadratic) * u_peak[j]
-            self._slope_min[j] = low - quadratic + min(creep_slope[j], 0.0)
-            self._slope_max[j] = high + quadratic + max(creep_slope[j], 0.0)
-            if not self._slope_min[j] > 0.0:
+            if p.hysteresis == 'prandtl_ishlinskii':
+                low, reach = p.d - math.fsum(p.pi_weights), 0.0
+            else:
+                low = p.d * (1.0 - p.alpha)
+                self._rise[j] = max(p.beta - p.gamma, 0.0)
+                # |z| grows only away from zero, over at most the range's travel
+                reach = min(p.hysteresis_bound, p.alpha * p.d * 2.0 * u_peak[j])
+            self._base[j] = low - quadratic + min(creep_slope[j], 0.0)
+            self._top[j] = p.d + quadratic + max(creep_slope[j], 0.0)
+            worst = self._base[j] - self._rise[j] * reach
+            if not worst > 0.0:
                 raise ParameterError(
                     f'joint {j}: the model is not strictly increasing in the voltage over '
-                    f'[{lo[j]:g}, {hi[j]:g}] V (its slope may fall to {self._slope_min[j]:.3g} '
-                    'm/V), so it has no unique inverse')
+                    f'[{lo[j]:g}, {hi[j]:g}] V (its slope may fall to {worst:.3g} m/V), so it '
+                    'has no unique inverse')
         self._tolerance = tolerance
         self.iterations = 0
         self.reset()
@@ -264,7 +272,8 @@ class InverseModel:
             raise ParameterError(f"the inverse's targets must be finite, got {y.tolist()}")
         y = np.broadcast_to(y, self._d.shape)
         gap = y - self.output(self.u)
-        a, b = self.u + gap / self._slope_max, self.u + gap / self._slope_min
+        slope_min = self._base - self._rise * np.abs(self._h.output(self.z))
+        a, b = self.u + gap / self._top, self.u + gap / slope_min
         fa, fb = self.output(a) - y, self.output(b) - y
         side = np.zeros(self._d.shape)  # Illinois: which end was kept last, to halve it
         u = a.copy()
