@@ -213,10 +213,10 @@ class InverseModel:
         hi = np.broadcast_to(np.asarray(voltage_max, float), self._d.shape)
         u_peak = np.maximum(np.abs(lo), np.abs(hi))
         creep_slope = np.zeros(self._d.shape)
+        self._dt_s = dt_s
         if self._creep is not None:
             share = -np.expm1(-dt_s / self._creep.time_constants_s)
             creep_slope = (self._creep.gains * share).sum(axis=1)
-            self._decay = np.exp(-dt_s / self._creep.time_constants_s)
         # y's slope along an increment: at least base - rise |z| (eq 12: dz/du <= alpha d +
         # (beta - gamma) |z| where z moves towards zero, <= alpha d away from it; a stop's
         # slope is 0 or 1), at most the top
@@ -256,8 +256,9 @@ class InverseModel:
         y = self._d * u + self._q * u * u - self._h.output(self._h.update(self.z, u - self.u))
         y += self._offset
         if self.c is not None:
-            target = self._creep.gains * u[:, None]
-            y += (target + (self.c - target) * self._decay).sum(axis=1)
+            after = self.c.copy()
+            self._creep.advance(after, u, self._dt_s)
+            y += after.sum(axis=1)
         return y
 
     def solve(self, y: np.ndarray) -> np.ndarray:
@@ -305,8 +306,7 @@ class InverseModel:
             raise ParameterError(f"the inverse's values must be finite, got {u.tolist()}")
         self.z = self._h.update(self.z, u - self.u)
         if self.c is not None:
-            target = self._creep.gains * u[:, None]
-            self.c = target + (self.c - target) * self._decay
+            self._creep.advance(self.c, u, self._dt_s)
         self.u = np.array(u)
 
     def output_one(self, u: float) -> float:
