@@ -21,22 +21,34 @@ SERVO_PARAMS = dict(servo=True, kp=GAINS.kp, ki=GAINS.ki, sensor_noise_rms_m=2e-
                     compensator_alpha=0.41)
 
 
-def twin(targets: dict[int, float], steps: int, every: int = 1) -> np.ndarray:
+def twin(targets: dict[int, float], steps: int, every: int = 1,
+         ramp: bool = False) -> np.ndarray:
     """The offline twin: the same servo on the core's stage, both stepping every
     (1 ms / every), x taken each ms; a target given after the control step of the tick it
-    was sent after (it acts from the next servo step)."""
+    was sent after (it acts from the next servo step). ramp: between targets, the last
+    continued along the slope from the one before, for at most their interval, the servo
+    aiming at its value at the end of each step."""
     dt = 1e-3 / every
+    h_ns = 1_000_000 // every
     stage = PiezoStage(StageParams(), dt)
     servo = Servo([StageParams(alpha=0.41)], GAINS, [-30.0], [150.0], dt, True, SENSOR)
     servo.engage(stage.u, stage.x)
     x = [stage.x[0]]
+    last, last_ns, slope, span_ns = None, 0, 0.0, 0
     for k in range(1, steps + 1):
-        for _ in range(every):
+        for j in range(1, every + 1):
             stage.advance()
+            if ramp and last is not None:
+                ahead = min((k - 1) * 1_000_000 + (j + 1) * h_ns - last_ns, span_ns)
+                servo.target[:] = last + slope * max(ahead, 0)
             stage.apply(servo.step(stage.x))
         x.append(stage.x[0])
         if k in targets:
             servo.target[:] = targets[k]
+            if last is not None:
+                span_ns = k * 1_000_000 - last_ns
+                slope = (targets[k] - last) / span_ns
+            last, last_ns = targets[k], k * 1_000_000
     return np.array(x)
 
 
@@ -74,6 +86,17 @@ def test_a_servo_at_its_own_rate_equals_its_offline_twin():
     assert np.max(np.abs(x - want)) <= 1e-9 * 37e-6
     assert np.max(np.abs(x - twin(targets, 160))) > 1e-3 * 37e-6  # not the 1 kHz servo
     assert stage.runner.servo_period_ns == 50_000
+
+
+def test_a_fast_servo_follows_ramped_targets_as_its_offline_twin():
+    """target_prediction ramp at 20 kHz: targets sent each ms along a ramp are followed
+    between them; the node equals the twin continuing each target along its slope."""
+    targets = {k: 2e-6 + 0.2e-6 * k for k in range(1, 80)} | {120: 5e-6}
+    states, _ = run_servo(targets, 150, servo_rate_hz=20000.0, target_prediction='ramp')
+    x = np.array(states.position)[:, 0]
+    want = twin(targets, 150, every=20, ramp=True)
+    assert np.max(np.abs(x - want)) <= 1e-9 * 20e-6
+    assert np.max(np.abs(x - twin(targets, 150, every=20))) > 1e-3 * 20e-6  # not held
 
 
 def test_a_servo_rate_that_is_not_a_multiple_of_the_rate_is_refused():

@@ -19,8 +19,9 @@ from piezo_ros.core import names
 from piezo_ros.core.cdr import (UNDECODABLE, JointStateDecoder, JointStateEncoder,
                                 decode_float64, decode_float64_multi_array)
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S, SensorModel,
-                                          Servo, check_compensator, servo_settings)
+from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S,
+                                          TARGET_PREDICTIONS, SensorModel, Servo, TargetRamp,
+                                          check_compensator, servo_settings)
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, STROKE_MAX_M,
                                          VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
@@ -101,6 +102,10 @@ SERVO = (
     ('sensor_bandwidth_hz', 0.0, describe('sensor first-order bandwidth [Hz], 0 = none')),
     ('sensor_seed', 0, describe('seed of the sensor noise')),
     (COMPENSATOR_FILE[0], COMPENSATOR_FILE[1], describe('servo: ' + COMPENSATOR_FILE[2])),
+    ('target_prediction', TARGET_PREDICTIONS[0], describe(
+        'servo: between targets, hold the last (hold) or continue it along the slope from '
+        'the one before, for at most their interval (ramp: a faster servo then follows a '
+        'trajectory sent sample by sample)')),
 ) + tuple((f'compensator_{n}', getattr(_DEFAULTS, n), _dynamic(
     f'servo: the compensator\'s model, {n} (Table 1, as the plant, unless set)'))
     for n in PHYSICAL)
@@ -152,6 +157,7 @@ class Config:
     sensor: SensorModel
     compensator: tuple[StageParams, ...]
     servo_every: int = 1  # servo steps per tick
+    ramp: bool = False  # targets continued along their slope between those given
 
 
 def servo_every(servo_rate_hz: float, rate_hz: float) -> int:
@@ -183,8 +189,11 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
     check_compensator(compensator, 1.0 / rate_hz / every, *limits)
     sensor = SensorModel(values['sensor_noise_rms_m'], values['sensor_resolution_m'],
                          values['sensor_bandwidth_hz'], values['sensor_seed'])
+    if values['target_prediction'] not in TARGET_PREDICTIONS:
+        raise ParameterError(f'target_prediction must be one of {", ".join(TARGET_PREDICTIONS)}'
+                             f', got {values["target_prediction"]!r}')
     return Config(params, rate_hz, limits, bool(values['servo']), bool(values['feedforward']),
-                  gains, sensor, compensator, every)
+                  gains, sensor, compensator, every, values['target_prediction'] == 'ramp')
 
 
 class PiezoStageNode(Node):
@@ -466,7 +475,8 @@ class PiezoStageNode(Node):
                       self._runner.period_ns // config.servo_every * 1e-9,
                       config.feedforward, config.sensor)
         servo.target[:] = old.target if old is not None else self._runner.stage.position
-        self._runner.engage(servo, config.servo_every)
+        ramp = TargetRamp(len(self._joints)) if config.ramp else None
+        self._runner.engage(servo, config.servo_every, ramp)
         if old is None:
             self.get_logger().info('servo on: holding the present position until a target '
                                    'comes')

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from piezo_ros.core.control import Pid, PidGains, RoundedTriangle, feedforward
-from piezo_ros.core.control.servo import Servo
+from piezo_ros.core.control.servo import Servo, TargetRamp
 from piezo_ros.core.model.params import VOLTAGE_MAX_V, VOLTAGE_MIN_V, StageParams
 from piezo_ros.core.model.stage import PiezoStage, simulate
 
@@ -136,7 +136,8 @@ def markdown_table(runs: list[Tracking]) -> str:
 TWIN_SPAN_M = 20e-6
 TWIN_MODES = ('open loop, linear gain', 'classical compensator', 'classical compensator + PID',
               'identified compensator', 'identified compensator + PID',
-              'in-device servo at 20 kHz (identified + PID)')
+              'in-device servo at 20 kHz (identified + PID)',
+              'in-device servo at 20 kHz, targets ramped (identified + PID)')
 
 
 def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: float,
@@ -144,7 +145,9 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     """One mode on the identified twin of a real stage: a 0 -> 20 um rounded triangle
     (from the twin's position at 0 V) sampled every dt_s; the compensators' feedforward is
     the servo's (the inverse of the model's quasi-static output), with PID or without, the
-    last at twenty servo steps per sample."""
+    last two at twenty servo steps per sample, the targets held or ramped between samples
+    (as target_prediction ramp: each sample's target continued along the slope from the one
+    before)."""
     ref = RoundedTriangle(TWIN_SPAN_M, frequency_hz, 0.05 / frequency_hz)
     n = int(round(periods / frequency_hz / dt_s))
     t = np.arange(n) * dt_s
@@ -168,10 +171,17 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     servo = Servo([model], gains, low, high, dt_s / every)
     servo.target[:] = stage.position  # taken over where it rests: no bias held
     servo.engage(stage.u, stage.position)
+    ramp = TargetRamp(1) if 'ramped' in mode else None
+    h_ns = round(dt_s * 1e9) // every
     for k in range(n):
         x[k] = stage.position[0]
         servo.target[:] = r[k]
-        for _ in range(every):
+        if ramp is not None:
+            ramp.set(k * every * h_ns, r[k:k + 1], None, servo.target)
+        for j in range(every):
+            ahead = None if ramp is None else ramp.at((k * every + j + 1) * h_ns)
+            if ahead is not None:
+                servo.target[:] = ahead
             stage.step(servo.step(stage.position))
     return Tracking(mode, frequency_hz, 'twin', t, r, x)
 

@@ -165,6 +165,47 @@ class Servo:
         return clamped
 
 
+TARGET_PREDICTIONS = ('hold', 'ramp')
+
+
+class TargetRamp:
+    """Targets between a host's samples for a servo that runs faster than they come: each
+    joint's last target continued along the slope from the one before, for at most the
+    interval between the two (a ramp sent sample by sample is then followed between its
+    samples; a target that stops coming is held)."""
+
+    def __init__(self, joints: int) -> None:
+        self._value = None
+        self._t_ns = np.zeros(joints, np.int64)
+        self._slope = np.zeros(joints)  # [m/ns]
+        self._span_ns = np.zeros(joints, np.int64)
+
+    def set(self, t_ns: int, values: np.ndarray, joints: np.ndarray | None,
+            held: np.ndarray) -> None:
+        """Targets of every joint (or of those indexed by joints) given at t_ns; held: the
+        servo's targets until then."""
+        index = slice(None) if joints is None else joints
+        values = np.broadcast_to(np.asarray(values, float), self._slope[index].shape)
+        if self._value is None:  # the first: held, the joints not given at the servo's
+            self._value = np.array(held, float)
+            self._value[index] = values
+            self._t_ns[:] = t_ns
+            return
+        span = t_ns - self._t_ns[index]
+        step = values - self._value[index]
+        self._slope[index] = np.where(span > 0, step / np.maximum(span, 1), 0.0)
+        self._span_ns[index] = span
+        self._value[index] = values
+        self._t_ns[index] = t_ns
+
+    def at(self, t_ns: int) -> np.ndarray | None:
+        """The targets at t_ns (None before the first is given)."""
+        if self._value is None:
+            return None
+        ahead = np.minimum(t_ns - self._t_ns, self._span_ns)
+        return self._value + self._slope * np.maximum(ahead, 0)
+
+
 SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)
 
 

@@ -3,11 +3,14 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from piezo_ros.core.model.stage import Joints, PiezoStage
+
+if TYPE_CHECKING:
+    from piezo_ros.core.control.servo import TargetRamp
 
 VOLTAGE, TARGET = 'voltage', 'target'
 # the most servo steps one catch-up runs (10 s at 1 kHz, about a second of CPU): a clock that
@@ -61,6 +64,7 @@ class StageRunner:
         self.servo: Controller | None = None
         self._period_ns = int(period_ns)
         self._servo_every = 1  # servo steps per period
+        self._ramp: TargetRamp | None = None
         self.stage.configure(dt=self._period_ns * 1e-9)
         self._t_ns: int | None = None
         self._origin_ns = 0
@@ -101,10 +105,11 @@ class StageRunner:
         """The servo's step [ns]: the period over servo_every."""
         return self._period_ns // self._servo_every
 
-    def engage(self, servo: Controller | None, every: int = 1) -> None:
+    def engage(self, servo: Controller | None, every: int = 1,
+               ramp: TargetRamp | None = None) -> None:
         """Close the loop with servo from the model's time on (bumpless: it takes over the
         held voltages), stepping it every (period / every), or open it (None: the last
-        voltages stay held).
+        voltages stay held). With ramp, the servo's targets between those given follow it.
 
         Raises:
             ValueError: If every does not divide the period into whole nanoseconds.
@@ -114,7 +119,7 @@ class StageRunner:
                              'servo step must be a whole number of nanoseconds')
         if servo is not None:
             servo.engage(self.stage.u, self.stage.position)
-        self.servo, self._servo_every = servo, every
+        self.servo, self._servo_every, self._ramp = servo, every, ramp
 
     def _queue(self, t_ns: int, item: tuple) -> None:
         if self._pending and t_ns < self._pending[-1][0]:
@@ -183,6 +188,8 @@ class StageRunner:
         if kind == VOLTAGE:
             self._apply(values, joints)
         elif self.servo is not None:
+            if self._ramp is not None:
+                self._ramp.set(self._t_ns, values, joints, self.servo.target)
             if joints is None:
                 self.servo.target[:] = values
             else:
@@ -190,6 +197,9 @@ class StageRunner:
 
     def _control(self) -> None:
         """At a grid point in servo mode: the servo's voltages for the next step."""
+        ahead = None if self._ramp is None else self._ramp.at(self._t_ns + self.servo_period_ns)
+        if ahead is not None:
+            self.servo.target[:] = ahead
         self._apply(self.servo.step(self.stage.position), None)
 
     def _apply(self, voltage: np.ndarray, joints: np.ndarray | None) -> None:
