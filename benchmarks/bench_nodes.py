@@ -120,21 +120,31 @@ def stage_timing(rate_hz: float, executor: str, priority: int, *extra: str,
             'cpu': cpu, 'floor': floor_result(floor)}
 
 
+# the in-device servo at its own rate, tracking ramped targets (none come: it holds)
+SERVO_20KHZ = ('-p', 'servo:=true', '-p', 'servo_rate_hz:=20000.0', '-p',
+               'target_prediction:=ramp')
+
+
 def timing_table() -> None:
-    cases = [(rate, ex, PRIORITY) for rate in (1000.0, 2000.0, 5000.0)
-             for ex in ('events', 'single')] + [(1000.0, 'events', 0)]
+    cases = [(rate, ex, PRIORITY, ()) for rate in (1000.0, 2000.0, 5000.0)
+             for ex in ('events', 'single')] + [(1000.0, 'events', 0, ()),
+                                                (1000.0, 'events', PRIORITY, SERVO_20KHZ)]
     rows = []
-    for rate, ex, prio in cases:
-        r = stage_timing(rate, ex, prio)
+    for rate, ex, prio, extra in cases:
+        r = stage_timing(rate, ex, prio, *extra)
         f = r['floor']
-        if rate != 1000.0:
+        if extra:  # the in-device servo at 20 kHz: ticks as the floor's, within half a core
+            met = r['fraction'] >= f['fraction'] - 0.001 and r['cpu'] <= 0.5
+            target = ('met' if met else 'MISSED') + ' (servo at 20 kHz: CPU <= 0.5)'
+        elif rate != 1000.0:
             target = ''
         elif prio != PRIORITY or ex != 'events':
             target = 'information (not the default configuration)'
         else:  # the default configuration: the targets hold against the same-window floor
             met = (r['fraction'] >= f['fraction'] - 0.001 and r['p99'] <= f['p99'] + 0.1)
             target = 'met' if met else 'MISSED'
-        rows.append([f'{rate:g}', ex, _scheduling(prio), target, r['published'],
+        rows.append([f'{rate:g}' + (' (servo 20 kHz)' if extra else ''), ex, _scheduling(prio),
+                     target, r['published'],
                      f'{r["fraction"]:.4f}', f'{f["fraction"]:.4f}',
                      f'{r["p50"]:.3f}', f'{r["p99"]:.3f}', f'{f["p99"]:.3f}',
                      f'{r["max"]:.2f}', f'{r["arrival_p99"]:.3f}', r['late'],
@@ -162,7 +172,8 @@ def timing_table() -> None:
                 'physical time keeps up, growing when it drifts. Targets at 1 kHz, for the '
                 'default configuration (events executor, SCHED_FIFO 50 where the host allows '
                 'it): a fraction of ticks >= the floor\'s - 0.001 and a period p99 <= the '
-                'floor\'s + 0.1 ms; physical time exact. The other rows are information.')
+                'floor\'s + 0.1 ms; physical time exact; the servo at 20 kHz: the same '
+                'fraction, stage CPU <= 0.5 core. The other rows are information.')
 
 
 def latency(n: int = 200) -> list:
