@@ -137,10 +137,10 @@ def test_on_a_real_stage_s_twin_its_own_compensator_tracks_best():
     """The demo's table in small: on a stiff creeping Prandtl-Ishlinskii twin (a lag of
     0.15 ms), its own compensator alone tracks a 1 Hz triangle three times better than a
     classical Bouc-Wen's or open loop."""
-    from piezo_ros.core.analysis.closed_loop import twin_tracking
+    from piezo_ros.core.analysis.closed_loop import TWIN_MODES, twin_tracking
     rms = {}
-    for mode in ('open loop, linear gain', 'classical compensator', 'identified compensator'):
+    for mode in (m for m in TWIN_MODES if not m.pid):  # open loop, and each alone
         run = twin_tracking(PLAYS.with_values(k=3.0e7), StageParams(), 1.0, mode, periods=2)
-        rms[mode] = np.sqrt(np.mean(run.error_m[run.time_s >= 1.0] ** 2))
+        rms[mode.label] = np.sqrt(np.mean(run.error_m[run.time_s >= 1.0] ** 2))
     assert rms['identified compensator'] < rms['classical compensator'] / 3
     assert rms['identified compensator'] < rms['open loop, linear gain'] / 3

@@ -134,19 +134,37 @@ def markdown_table(runs: list[Tracking]) -> str:
 
 
 TWIN_SPAN_M = 20e-6
-TWIN_MODES = ('open loop, linear gain', 'classical compensator', 'classical compensator + PID',
-              'identified compensator', 'identified compensator + PID',
-              'in-device servo at 20 kHz (identified + PID)',
-              'in-device servo at 20 kHz, targets ramped (identified + PID)')
+
+
+@dataclass(frozen=True)
+class TwinMode:
+    """A way to drive the twin: which compensator (None: open loop through the model's
+    linear gain), with PID or not, servo steps per sample, targets ramped between samples."""
+
+    label: str
+    compensator: str | None
+    pid: bool = False
+    every: int = 1
+    ramp: bool = False
+
+
+TWIN_MODES = (TwinMode('open loop, linear gain', None),
+              TwinMode('classical compensator', 'classical'),
+              TwinMode('classical compensator + PID', 'classical', pid=True),
+              TwinMode('identified compensator', 'identified'),
+              TwinMode('identified compensator + PID', 'identified', pid=True),
+              TwinMode('in-device servo at 20 kHz (identified + PID)', 'identified', True, 20),
+              TwinMode('in-device servo at 20 kHz, targets ramped (identified + PID)',
+                       'identified', True, 20, True))
 
 
 def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: float,
-                  mode: str, periods: int = 3, dt_s: float = 1e-3) -> Tracking:
+                  mode: TwinMode, periods: int = 3, dt_s: float = 1e-3) -> Tracking:
     """One mode on the identified twin of a real stage: a 0 -> 20 um rounded triangle
     (from the twin's position at 0 V) sampled every dt_s; the compensators' feedforward is
-    the servo's (the inverse of the model's quasi-static output), with PID or without, the
-    last two at twenty servo steps per sample, the targets held or ramped between samples
-    (as target_prediction ramp: each sample's target continued along the slope from the one
+    the servo's (the inverse of the model's quasi-static output), with PID or without, at
+    mode.every servo steps per sample, the targets held or ramped between samples (as
+    target_prediction ramp: each sample's target continued along the slope from the one
     before)."""
     ref = RoundedTriangle(TWIN_SPAN_M, frequency_hz, 0.05 / frequency_hz)
     n = int(round(periods / frequency_hz / dt_s))
@@ -156,22 +174,22 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     r = ref.sample(t)[0] + stage.position[0]
     low, high = np.array([-150.0]), np.array([150.0])
     x = np.empty(n)
-    if mode == 'open loop, linear gain':
+    if mode.compensator is None:
         gain = float(simulate(np.linspace(0.0, 150.0, 300), dt_s, plant).displacement[-1]
                      - stage.position[0]) / 150.0
         for k in range(n):
             x[k] = stage.position[0]
             stage.step(np.clip((r[k] - r[0]) / gain, low, high))
-        return Tracking(mode, frequency_hz, 'twin', t, r, x)
-    every = 20 if mode.startswith('in-device servo at 20 kHz') else 1
-    gains = PidGains() if mode.endswith('PID') or every > 1 else PidGains(kp=0.0, ki=0.0)
-    model = classical if mode.startswith('classical') else plant
+        return Tracking(mode.label, frequency_hz, 'twin', t, r, x)
+    every = mode.every
+    gains = PidGains() if mode.pid else PidGains(kp=0.0, ki=0.0)
+    model = classical if mode.compensator == 'classical' else plant
     stage = PiezoStage(plant, dt_s / every)
     stage.step(0.0)
     servo = Servo([model], gains, low, high, dt_s / every)
     servo.target[:] = stage.position  # taken over where it rests: no bias held
     servo.engage(stage.u, stage.position)
-    ramp = TargetRamp(1) if 'ramped' in mode else None
+    ramp = TargetRamp(1) if mode.ramp else None
     h_ns = round(dt_s * 1e9) // every
     for k in range(n):
         x[k] = stage.position[0]
@@ -183,7 +201,7 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
             if ahead is not None:
                 servo.target[:] = ahead
             stage.step(servo.step(stage.position))
-    return Tracking(mode, frequency_hz, 'twin', t, r, x)
+    return Tracking(mode.label, frequency_hz, 'twin', t, r, x)
 
 
 def twin_table(plant: StageParams, classical: StageParams) -> str:
@@ -196,5 +214,5 @@ def twin_table(plant: StageParams, classical: StageParams) -> str:
             e = run.error_m[run.time_s >= 1.0 / f]
             cells.append(f'{100 * math.sqrt(float(np.mean(e ** 2))) / TWIN_SPAN_M:.3g} / '
                          f'{100 * float(np.max(np.abs(e))) / TWIN_SPAN_M:.3g}')
-        lines.append(f'| {mode} | ' + ' | '.join(cells) + ' |')
+        lines.append(f'| {mode.label} | ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines) + '\n'
