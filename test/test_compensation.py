@@ -144,3 +144,17 @@ def test_on_a_real_stage_s_twin_its_own_compensator_tracks_best():
         rms[mode.label] = np.sqrt(np.mean(run.error_m[run.time_s >= 1.0] ** 2))
     assert rms['identified compensator'] < rms['classical compensator'] / 3
     assert rms['identified compensator'] < rms['open loop, linear gain'] / 3
+
+
+def test_the_demo_gives_the_nodes_a_compensator_they_declare():
+    """The closed-loop demo's command line: each argument a declared compensator_* double
+    of the stage and the controller (a field that is a list broke it)."""
+    from piezo_ros.cli.closed_loop import compensator_arguments
+    from piezo_ros.nodes.controller import PARAMETERS as CONTROLLER
+    from piezo_ros.nodes.stage import SERVO
+    args = compensator_arguments(StageParams(alpha=0.3))
+    names = {name for name, _, _ in SERVO} & {name for name, _, _ in CONTROLLER}
+    pairs = [a.split(':=') for a in args[1::2]]
+    assert args[0::2] == ['-p'] * len(pairs) and len(pairs) == 8
+    assert all(name in names and float(value) == float(value) for name, value in pairs)
+    assert ['compensator_alpha', '0.3'] in pairs

@@ -8,7 +8,6 @@ import select
 import subprocess
 import sys
 import time
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +18,16 @@ from piezo_ros.core.analysis import figures
 from piezo_ros.core.analysis.closed_loop import (MISMATCHED, MODES, REFERENCES, SPAN_M,
                                                  experiments, longest_silence_s,
                                                  markdown_table, twin_table)
-from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.model.params import PHYSICAL, ParameterError, StageParams
 from piezo_ros.core.paramfile import compensator_joints
 
 SECONDS = 4.0  # of the 1 kHz reference through the nodes; the first period is not counted
+
+
+def compensator_arguments(compensator: StageParams) -> list[str]:
+    """The ROS arguments that give a node this classical compensator."""
+    return [p for name in PHYSICAL for p in ('-p', f'compensator_{name}:='
+                                             f'{float(getattr(compensator, name))!r}')]
 
 
 def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> dict:
@@ -42,8 +47,7 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
     from piezo_ros.nodes.intake import wants_info, with_info
 
     ref = REFERENCES[frequency_hz]
-    comp = [p for f in fields(StageParams) for p in ('-p', f'compensator_{f.name}:='
-                                                     f'{float(getattr(compensator, f.name))!r}')]
+    comp = compensator_arguments(compensator)
     procs = [start('piezo_ros.nodes.stage', '-p', f'servo:={host == "servo"}',
                    *(comp if host == 'servo' else []))]
     if host == 'controller':
