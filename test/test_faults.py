@@ -21,7 +21,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ros_helpers import graph
 from std_msgs.msg import Float64
 
-from piezo_ros.core import StageParams
+from piezo_ros.core import StageParams, names
 from piezo_ros.core.bag import read_joint_states, read_topic, recover_bag
 
 pytestmark = pytest.mark.faults
@@ -121,14 +121,14 @@ def test_flood_of_commands_keeps_rate_memory_and_records_every_command(tmp_path)
             g.wait_for(lambda: len(diag) >= count + 3, what='diagnostics after the flood')
             after, rss_end = diag[count:], rss_kib(stage.pid)
             # the stage's writer keeps its newest 10000 applied commands until taken
-            g.wait_for(lambda: int(taken.get('/applied_commands last sequence number', 0))
+            g.wait_for(lambda: int(taken.get(names.last_sequence_key('/applied_commands'), 0))
                        >= n + 1, timeout_s=120.0, what='the recorder to take the last command')
     finally:
         end(stage)
         status = end(recorder)
     with open(next(bag.glob('*.mcap')), 'rb') as f:
         lost = json.loads({r.name: r.metadata for r in make_reader(f).iter_metadata()}[
-            'piezo_recorder_losses']['sent_but_never_received'])
+            names.LOSSES_RECORD][names.LOSSES_KEY])
     assert status == 0 and not any(lost.values()), (status, lost)
     # physical time keeps up exactly however many ticks the flood costs (late ticks are
     # caught up): at every tick, before and after, the model is at the last 1 ms grid point
@@ -139,7 +139,7 @@ def test_flood_of_commands_keeps_rate_memory_and_records_every_command(tmp_path)
     assert rss_end - rss_start < 5 * 1024  # no growth beyond 5 MiB over the rest of the flood
     recorded = counts(bag)
     assert recorded['/voltage'] == n  # nothing lost by the recorder
-    assert after[-1]['applied_published'] == n + 1  # every command applied, and the start
+    assert after[-1][names.APPLIED_PUBLISHED] == n + 1  # every command applied, and the start
     assert recorded['/applied_commands'] == n + 1 and '/diagnostics' in recorded
     applied = read_joint_states(bag, 'applied_commands')
     assert np.all(np.isfinite(applied.effort)) and np.all(np.diff(applied.stamps_ns) >= 0)

@@ -49,6 +49,8 @@ LAST_SEQUENCE_SUFFIX = ' last sequence number'  # recorder: '<topic> ...', of it
 # recorder: '<topic> publishers', the writers its reader has matched (a publisher counts the
 # reader as matched before the reader has matched it, and the reader drops what comes first)
 PUBLISHERS_SUFFIX = ' publishers'
+# the recorder's metadata record in a bag: per topic, what its writers sent and it never took
+LOSSES_RECORD, LOSSES_KEY = 'piezo_recorder_losses', 'sent_but_never_received'
 
 
 def received_key(topic: str) -> str:

@@ -190,8 +190,8 @@ class RecorderNode(Node):
             return
         for topic, sub in (*self._subs.items(), *self._second.items()):
             self._write_queued(topic, sub, None)
-        self._writer.add_metadata('piezo_recorder_losses', {
-            'sent_but_never_received': json.dumps(self.lost),
+        self._writer.add_metadata(names.LOSSES_RECORD, {
+            names.LOSSES_KEY: json.dumps(self.lost),
             'not_counted_for_a_while': json.dumps(sorted(self._uncounted))})
         closed = False
         deadline = time.monotonic() + self._p['close_timeout_s']

@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader, breakup_chunk
 
+from piezo_ros.core import names
 from piezo_ros.core.bag.errors import BagError
 from piezo_ros.core.cdr import JointStateDecoder
 
@@ -166,8 +167,8 @@ def recorder_losses(bag: str | Path) -> dict[str, int]:
         try:
             with open(path, 'rb') as stream:
                 for record in make_reader(stream).iter_metadata():
-                    if record.name == 'piezo_recorder_losses':
-                        losses.update(json.loads(record.metadata['sent_but_never_received']))
+                    if record.name == names.LOSSES_RECORD:
+                        losses.update(json.loads(record.metadata[names.LOSSES_KEY]))
         except Exception as exc:  # McapError, a cut file, a damaged record ...
             raise unreadable(path, exc) from exc
     return losses
