@@ -154,10 +154,14 @@ def figure(panels: Sequence[tuple[Fit, Record, str]], path: Path) -> None:
         top.plot(r.voltage, 1e6 * x, lw=0.8, color='C0', label='fitted model')
         top.set(xlabel='voltage [V]', ylabel='displacement [um]', title=f'{r.name} ({kind})')
         top.legend(loc='upper left')
-        bottom.plot(r.time_s, 1e9 * (r.displacement - x), lw=0.6, color='C3')
+        residual = r.displacement - x
+        bottom.plot(r.time_s, 1e9 * residual, lw=0.6, color='C3')
+        moved = np.flatnonzero(r.voltage != r.voltage[0])
+        since = max(int(moved[0]) - 1, 0) if moved.size else 0
+        rest = f' from {r.time_s[since]:.3g} s' if since else ''  # after a leading rest
+        rms = 100 * np.sqrt(np.mean(residual[since:] ** 2)) / r.range_m
         bottom.set(xlabel='time [s]', ylabel='measured - model [nm]',
-                   title=f'RMS {100 * np.sqrt(np.mean((r.displacement - x) ** 2)) / r.range_m:.3g}'
-                         ' % of range')
+                   title=f'RMS{rest} {rms:.3g} % of range')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
