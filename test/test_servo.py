@@ -99,6 +99,51 @@ def test_a_fast_servo_follows_ramped_targets_as_its_offline_twin():
     assert np.max(np.abs(x - twin(targets, 150, every=20))) > 1e-3 * 20e-6  # not held
 
 
+def test_a_real_stage_s_twin_with_its_own_compensator_equals_its_offline_twin(tmp_path):
+    """The plant a creeping Prandtl-Ishlinskii model, the compensator its parameter file,
+    the servo at 20 kHz with ramped targets: under sim time through DDS, what the offline
+    servo and stage give, to 1e-9 of the range."""
+    from piezo_ros.core.control.servo import TargetRamp
+    from piezo_ros.core.identify.report import params_yaml
+    plant = StageParams(d=1.0e-6, d_quadratic=-2e-10, sensor_offset=3e-7,
+                        creep_gains=(5e-8,), creep_time_constants_s=(0.05,),
+                        hysteresis='prandtl_ishlinskii', pi_thresholds=(4.0, 15.0, 33.0),
+                        pi_weights=(1.0e-7, 2.0e-7, 5.0e-8))
+    path = tmp_path / 'fit.yaml'
+    path.write_text(params_yaml([plant], None, ['a recording']))
+    overrides = dict(servo=True, servo_rate_hz=20000.0, target_prediction='ramp',
+                     compensator_params_file=str(path), d=plant.d,
+                     d_quadratic=plant.d_quadratic, sensor_offset=plant.sensor_offset,
+                     creep_gains=list(plant.creep_gains),
+                     creep_time_constants_s=list(plant.creep_time_constants_s),
+                     hysteresis=plant.hysteresis, pi_thresholds=list(plant.pi_thresholds),
+                     pi_weights=list(plant.pi_weights))
+    targets = {k: 1e-6 + 10e-6 * np.sin(np.pi * k / 100) ** 2 for k in range(1, 120)}
+    states, stage = run_servo(targets, 130, **overrides)
+    assert stage.runner.stage.params == (plant,) and stage.runner.servo.compensator == (plant,)
+    # the twin: the same servo and stage stepping at 20 kHz, targets ramped as the runner does
+    every, h_ns = 20, 50_000
+    twin_stage = PiezoStage(plant, 5e-5)
+    servo = Servo([plant], GAINS, [-30.0], [150.0], 5e-5, True, SENSOR)  # run_servo's
+    servo.target[:] = twin_stage.position
+    servo.engage(twin_stage.u, twin_stage.position)
+    ramp, x = TargetRamp(1), [twin_stage.position[0]]
+    for k in range(1, 131):
+        for j in range(1, every + 1):
+            twin_stage.advance()
+            ahead = ramp.at(((k - 1) * every + j + 1) * h_ns)
+            if ahead is not None:
+                servo.target[:] = ahead
+            twin_stage.apply(servo.step(twin_stage.position))
+        x.append(twin_stage.position[0])
+        if k in targets:
+            ramp.set(k * every * h_ns, np.array([targets[k]]), None, servo.target)
+            servo.target[:] = targets[k]
+    got = np.array(states.position)[:, 0]
+    assert np.max(np.abs(got - np.array(x))) <= 1e-9 * 10e-6
+    assert np.ptp(got) > 5e-6  # it moved: the targets were followed
+
+
 def test_a_servo_rate_that_is_not_a_multiple_of_the_rate_is_refused():
     from piezo_ros.core.model.params import ParameterError
     from piezo_ros.nodes.stage import servo_every
