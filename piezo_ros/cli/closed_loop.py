@@ -18,6 +18,7 @@ from piezo_ros.core.analysis import figures
 from piezo_ros.core.analysis.closed_loop import (MISMATCHED, MODES, REFERENCES, SPAN_M,
                                                  experiments, longest_silence_s,
                                                  markdown_table, twin_table)
+from piezo_ros.core.analysis.metrics import rms_percent
 from piezo_ros.core.model.params import PHYSICAL, ParameterError, StageParams
 from piezo_ros.core.paramfile import compensator_joints
 
@@ -129,7 +130,7 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
                    if host == 'controller' else [])
     silent_ms = 1e3 * max(longest_silence_s(1.0 / frequency_hz, SECONDS, *heard),
                           reference_silent_s)
-    out = {'rms': 100.0 * float(np.sqrt(np.mean(e ** 2))) / SPAN_M,
+    out = {'rms': rms_percent(e, SPAN_M),
            'max': 100.0 * float(np.max(np.abs(e))) / SPAN_M, 'cpu': cpu,
            'silent_ms': silent_ms, 'time_s': t, 'x': x}
     if commands:

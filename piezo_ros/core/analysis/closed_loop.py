@@ -2,11 +2,11 @@
 core's stage, with the tracking error in % of the range (the literature's measure)."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from piezo_ros.core.analysis.metrics import rms_percent
 from piezo_ros.core.control import Pid, PidGains, RoundedTriangle, feedforward
 from piezo_ros.core.control.servo import Servo, TargetRamp
 from piezo_ros.core.model.params import VOLTAGE_MAX_V, VOLTAGE_MIN_V, StageParams
@@ -40,7 +40,7 @@ class Tracking:
     def rms_percent(self) -> float:
         """RMS error after the first period, in % of the span."""
         e = self.error_m[self.time_s >= 1.0 / self.frequency_hz]
-        return 100.0 * math.sqrt(float(np.mean(e ** 2))) / SPAN_M
+        return rms_percent(e, SPAN_M)
 
     def max_percent(self) -> float:
         e = self.error_m[self.time_s >= 1.0 / self.frequency_hz]
@@ -212,7 +212,7 @@ def twin_table(plant: StageParams, classical: StageParams) -> str:
         for f in (1.0, 10.0):
             run = twin_tracking(plant, classical, f, mode)
             e = run.error_m[run.time_s >= 1.0 / f]
-            cells.append(f'{100 * math.sqrt(float(np.mean(e ** 2))) / TWIN_SPAN_M:.3g} / '
+            cells.append(f'{rms_percent(e, TWIN_SPAN_M):.3g} / '
                          f'{100 * float(np.max(np.abs(e))) / TWIN_SPAN_M:.3g}')
         lines.append(f'| {mode.label} | ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines) + '\n'

@@ -8,6 +8,13 @@ import numpy as np
 from piezo_ros.core.signals.waveforms import Waveform
 
 
+def rms_percent(error: np.ndarray, scale: float) -> float:
+    """The RMS of an error in % of a scale (a range or span [m]): the literature's measure
+    of tracking and of a model's fit."""
+    error = np.asarray(error, float)
+    return 100.0 * float(np.sqrt(np.mean(error * error))) / max(scale, 1e-300)
+
+
 @dataclass(frozen=True)
 class Trace:
     """Samples taken together, time from the waveform's start [s].

@@ -20,6 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from piezo_ros.core.analysis.metrics import rms_percent as percent_of_range
 from piezo_ros.core.identify.simulate import Events, Excitation, Sampled, displacement
 from piezo_ros.core.identify.threads import one_blas_thread
 from piezo_ros.core.model.hysteresis import BoucWen
@@ -380,7 +381,7 @@ def _fit(records: Sequence[Record], mass: float, fixed: dict[str, float] | None,
     for r in records:
         part = final[offset:offset + r.displacement.size]
         offset += r.displacement.size
-        rms[r.name] = 100.0 * float(np.sqrt(np.mean(part ** 2))) / max(r.range_m, 1e-300)
+        rms[r.name] = percent_of_range(part, r.range_m)
     return Fit(best, dict(zip(names, sigma.tolist())),
                {(a, b): float(corr[i, j]) for i, a in enumerate(names)
                 for j, b in enumerate(names) if i < j},
@@ -410,7 +411,7 @@ def predict(p: StageParams, record: Record) -> np.ndarray:
 def rms_percent(p: StageParams, record: Record) -> float:
     """RMS error of p's prediction of the record, in % of its range."""
     error = predict(p, record) - record.displacement
-    return 100.0 * float(np.sqrt(np.mean(error ** 2))) / max(record.range_m, 1e-300)
+    return percent_of_range(error, record.range_m)
 
 
 __all__ = ['Events', 'Fit', 'FitError', 'Record', 'Sampled', 'fit', 'predict', 'rms_percent']

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from piezo_ros.core.analysis.metrics import rms_percent as percent_of_range
 from piezo_ros.core.identify.fit import UM, FitError, Record, _pool
 from piezo_ros.core.identify.simulate import Sampled, _polynomial_holds, displacement
 from piezo_ros.core.model.discretize import zoh
@@ -435,8 +436,7 @@ def held_back_rms(params: StageParams, records: Sequence[Record],
         error = (displacement(params, r.excitation) - r.displacement)[rest]
         errors.append(error - error.mean())
         ranges.append(r.range_m)
-    rms = float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
-    return 100.0 * rms / max(max(ranges), 1e-300)
+    return percent_of_range(np.concatenate(errors), max(ranges))
 
 
 def identify(records: Sequence[Record], model: str = AUTO, mass: float = StageParams().m,

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from piezo_ros.core.analysis.metrics import rms_percent as percent_of_range
 from piezo_ros.core.identify.fit import FITTED, Fit, Record, predict, rms_percent
 from piezo_ros.core.identify.models import (HELD_BACK, PARSIMONY, Candidate, fitted_names,
                                             value_of)
@@ -159,7 +160,7 @@ def figure(panels: Sequence[tuple[Fit, Record, str]], path: Path) -> None:
         moved = np.flatnonzero(r.voltage != r.voltage[0])
         since = max(int(moved[0]) - 1, 0) if moved.size else 0
         rest = f' from {r.time_s[since]:.3g} s' if since else ''  # after a leading rest
-        rms = 100 * np.sqrt(np.mean(residual[since:] ** 2)) / r.range_m
+        rms = percent_of_range(residual[since:], r.range_m)
         bottom.set(xlabel='time [s]', ylabel='measured - model [nm]',
                    title=f'RMS{rest} {rms:.3g} % of range')
     fig.tight_layout()
