@@ -312,3 +312,20 @@ def test_a_state_of_another_model_is_refused_but_rest_fits_any():
     assert stage.z.shape == (1, 4) and stage.at_rest
     with pytest.raises(ParameterError, match='shape'):
         stage.set_state(StageState(np.zeros(1), np.zeros(1), np.ones(3), np.zeros(1)))
+
+
+def test_the_stops_path_is_each_stop_by_its_definition():
+    """Hysteresis.path of Prandtl-Ishlinskii stops: each stop follows the voltage within
+    [-r, r] of its own, joint by joint, from a given state."""
+    h = PrandtlIshlinskii([3.0, 10.0], [[1e-7, 2e-7], [3e-7, 1e-8]])
+    u = np.cumsum(np.random.default_rng(5).normal(0.0, 4.0, (300, 2)), axis=0)
+    start = np.array([[1.0, -2.0], [0.5, 9.0]])
+    got = h.path(u, np.array([0.2, -0.1]), start)
+    stops, before = start.copy(), np.array([0.2, -0.1])
+    for i, row in enumerate(u):
+        for j in range(2):
+            for q, r in enumerate((3.0, 10.0)):
+                stops[j, q] = min(max(stops[j, q] + (row[j] - before[j]), -r), r)
+        before = row
+        assert np.max(np.abs(got[i] - stops)) <= 1e-14 * 10.0
+    assert np.allclose(h.output(got[-1]), (stops * h.weights).sum(axis=1), rtol=1e-15)
