@@ -13,6 +13,7 @@ from test_stage_node import P_NS, T0_NS, set_params, started
 from piezo_ros.core import PiezoStage, StageParams
 from piezo_ros.core.control import PidGains
 from piezo_ros.core.control.servo import SensorModel, Servo
+from piezo_ros.core.control.targets import target_fault
 
 GAINS = PidGains(kp=2.5e6, ki=1.8e8)  # not the defaults: ignoring the parameters fails
 SENSOR = SensorModel(noise_rms_m=2e-9, resolution_m=1e-10, bandwidth_hz=2000.0, seed=7)
@@ -241,8 +242,8 @@ def test_out_of_reach_targets_are_clamped_and_flagged_and_bad_ones_refused():
             probe.send(stage, position, Float64(data=bad))
         probe.send(stage, probe.joint_commands, JointState(name=['nope'], position=[1e-6]))
         probe.send(stage, probe.voltage, Float64(data=10.0))  # a voltage: refused in servo mode
-        assert stage.commands.counts['bad_target'] == 4
-        assert stage.commands.counts['servo_mode'] == 1
+        assert stage.counts['bad_targets'] == 4
+        assert stage.counts['voltages_in_servo_mode'] == 1
         client = AsyncParameterClient(probe.node, 'piezo_stage')
         assert client.wait_for_services(timeout_sec=5.0)
         for change, reason in (({'kp': math.nan}, 'kp must be a finite'),
@@ -252,13 +253,26 @@ def test_out_of_reach_targets_are_clamped_and_flagged_and_bad_ones_refused():
             assert not result.successful and reason in result.reason, result.reason
 
 
+@pytest.mark.parametrize('names, position, reason', [
+    (['x'], [1e-6, 2e-6], '1 names but 2 positions'),
+    (['x', 'y'], [1e-6, math.nan], 'non-finite'),
+    (['x', 'w'], [1e-6, 2e-6], "unknown joint(s) ['w']"),
+    (['y'], [-1.5], 'beyond 1 m'),
+])
+def test_a_target_is_refused_whole_with_its_reason(names, position, reason):
+    """One rule for the stage's servo and the controller node: length, finiteness, names,
+    the stroke; a good target passes."""
+    assert reason in target_fault(names, np.array(position), {'x', 'y'})
+    assert target_fault(['y', 'x'], np.array([-0.99, 2e-6]), {'x', 'y'}) == ''
+
+
 def test_without_the_servo_position_targets_are_not_taken():
     """They are for a controller node in the graph: the stage does not listen to position,
     and counts position-only joint_commands as ignored, not as bad voltage commands."""
     with started() as (g, stage, probe):
         assert probe.node.count_subscribers('position') == 0
         probe.joint_commands.publish(JointState(name=['piezo'], position=[1e-6]))
-        g.wait_for(lambda: stage.commands.counts['ignored_targets'] == 1, what='ignored')
+        g.wait_for(lambda: stage.counts['ignored_targets'] == 1, what='ignored')
         assert stage.commands.rejected == 0 and stage.runner.pending == 0
 
 

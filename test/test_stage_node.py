@@ -72,9 +72,11 @@ class Probe:
 
     def send(self, stage: PiezoStageNode, pub, msg) -> None:
         """Publish a command and wait until the stage has queued or refused it."""
-        before = stage.runner.pending + stage.commands.rejected
+        def handled() -> int:
+            return stage.runner.pending + stage.commands.rejected + sum(stage.counts.values())
+        before = handled()
         pub.publish(msg)
-        self.g.wait_for(lambda: stage.runner.pending + stage.commands.rejected > before,
+        self.g.wait_for(lambda: handled() > before,
                         what='command delivery')
 
 

@@ -15,7 +15,8 @@ from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, decode_float64, f
 from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S, Servo,
                                           check_compensator, servo_settings)
-from piezo_ros.core.model.params import (PHYSICAL, STROKE_MAX_M, VOLTAGE_MAX_V, VOLTAGE_MIN_V,
+from piezo_ros.core.control.targets import target_fault
+from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V,
                                          ParameterError, StageParams, joint_limits)
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
@@ -179,10 +180,9 @@ class ControllerNode(Node):
         if self._servo is None or not len(position):
             return
         index = {n: i for i, n in enumerate(self._joints)}
-        if len(joint_names) != position.size or any(n not in index for n in joint_names) or \
-                not (np.abs(position) <= STROKE_MAX_M).all():  # NaN too
-            self._refuse_target(f'targets {joint_names}: unknown joint, wrong length, or not '
-                                f'finite and within {STROKE_MAX_M:g} m')
+        reason = target_fault(joint_names, position, index)
+        if reason:
+            self._refuse_target(f'targets {list(joint_names)}: {reason}')
             return
         self._servo.target[[index[n] for n in joint_names]] = position
 
@@ -193,11 +193,11 @@ class ControllerNode(Node):
             self._refuse_target('undecodable position bytes')
             return
         if self._servo is not None:
-            if abs(value) <= STROKE_MAX_M:  # NaN too
-                self._servo.target[:] = value
+            reason = target_fault(self._joints, np.full(len(self._joints), value), self._joints)
+            if reason:
+                self._refuse_target(f'position: {reason}')
             else:
-                self._refuse_target(f'a position target not finite and within '
-                                    f'{STROKE_MAX_M:g} m: {value}')
+                self._servo.target[:] = value
 
     def _refuse_target(self, reason: str) -> None:
         self.bad_targets += 1

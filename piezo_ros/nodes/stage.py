@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -22,8 +23,9 @@ from piezo_ros.core.control.pid import PidGains
 from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S,
                                           TARGET_PREDICTIONS, SensorModel, Servo, TargetRamp,
                                           check_compensator, servo_settings)
+from piezo_ros.core.control.targets import target_fault
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
-from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN, STROKE_MAX_M,
+from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN,
                                          VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
                                          StageParams, check_finite_model, joint_limits,
                                          joint_params, validate_joint_names, validate_rate)
@@ -111,6 +113,8 @@ SERVO = (
     for n in PHYSICAL)
 OUTPUTS = (names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT, names.HYSTERESIS,
            names.APPLIED_VOLTAGE)
+# what the stage refuses or sets aside itself, in diagnostics beside the command filter's
+STAGE_COUNTS = ('bad_targets', 'ignored_targets', 'voltages_in_servo_mode')
 DEFAULT_OUTPUTS = [names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT]
 READ_ONLY = (
     ('joint_names', ['piezo'], ParameterDescriptor(
@@ -214,6 +218,8 @@ class PiezoStageNode(Node):
         config = _check(declare(self, PARAMETERS + SERVO), self._joints)
         rate_hz = config.rate_hz
         self._filter = CommandFilter(self._joints, *config.limits)
+        # the stage's own refusals, beside the filter's counts of voltage commands
+        self.counts: Counter[str] = Counter()
         self._runner = StageRunner(PiezoStage(config.params), _period_ns(rate_hz))
         self._index = {name: i for i, name in enumerate(self._joints)}
         out = set(fixed['outputs'])
@@ -380,7 +386,7 @@ class PiezoStageNode(Node):
             if self._runner.servo is not None:
                 self._target(joint_names, position, now)
             else:  # meant for a controller node in the graph: not a voltage command
-                self._filter.counts['ignored_targets'] += 1
+                self.counts['ignored_targets'] += 1
         else:
             self._command(self._filter.by_name(joint_names, effort), now)
 
@@ -390,19 +396,10 @@ class PiezoStageNode(Node):
 
     def _target(self, joint_names, position: np.ndarray, now_ns: int) -> None:
         """A position target [m] by joint name, in servo mode."""
-        reason = ''
-        if self._runner.servo is None:
-            reason = 'position targets need servo:=true'
-        elif len(joint_names) != position.size:
-            reason = f'{len(joint_names)} names but {position.size} positions'
-        elif not np.all(np.isfinite(position)):
-            reason = 'a non-finite position target'
-        elif any(n not in self._index for n in joint_names):
-            reason = f'unknown joint(s) in {list(joint_names)}'
-        elif np.any(np.abs(position) > STROKE_MAX_M):
-            reason = f'a position target beyond {STROKE_MAX_M:g} m: {position.tolist()}'
+        reason = ('position targets need servo:=true' if self._runner.servo is None
+                  else target_fault(joint_names, position, self._index))
         if reason:
-            self._filter.counts['bad_target'] += 1
+            self.counts['bad_targets'] += 1
             self.get_logger().warning(f'rejected target: {reason}', throttle_duration_sec=1.0)
             return
         joints = np.array([self._index[n] for n in joint_names], dtype=int)
@@ -410,7 +407,7 @@ class PiezoStageNode(Node):
 
     def _command(self, filtered: Filtered, now_ns: int) -> None:
         if filtered.verdict is not Verdict.REJECTED and self._runner.servo is not None:
-            self._filter.counts['servo_mode'] += 1
+            self.counts['voltages_in_servo_mode'] += 1
             self.get_logger().warning('rejected a voltage command: the servo is on (servo:=false '
                                       'for voltages, or send position targets)',
                                       throttle_duration_sec=1.0)
@@ -486,9 +483,11 @@ class PiezoStageNode(Node):
         u = r.stage.u
         values = {'joints': len(self._joints), 'ticks': self._ticks,
                   names.SAMPLES: self._samples, names.APPLIED_PUBLISHED: self._applied_published,
-                  'late_ticks': self._late_ticks, 'rejected_commands': f.rejected,
+                  'late_ticks': self._late_ticks,
+                  'rejected_commands': f.rejected + self.counts['voltages_in_servo_mode'],
                   'clamped_commands': f.clamped,
                   **{f'rejected_{k}': n for k, n in sorted(f.counts.items()) if k != 'clamped'},
+                  **{k: self.counts[k] for k in STAGE_COUNTS},
                   'time_jumps_back': r.time_jumps_back, 'servo_jumps': r.servo_jumps,
                   'model_time_s': (r.t_ns or 0) * 1e-9,
                   'tick_clock_s': self._tick_clock_ns * 1e-9,
@@ -496,10 +495,10 @@ class PiezoStageNode(Node):
                   'targets_clamped': r.servo.targets_clamped if r.servo is not None else 0,
                   'applied_voltage_v': float(u[0]), 'applied_voltage_min_v': float(u.min()),
                   'applied_voltage_max_v': float(u.max()), 'scheduling': scheduling()}
-        ok = not (f.rejected or f.clamped)
+        ok = not (values['rejected_commands'] or f.clamped or self.counts['bad_targets'])
         publish_status(self, self._pub_diag, OK if ok else WARN,
-                       'ok' if ok else 'commands rejected or clamped', 'piezo_stage (simulated)',
-                       values)
+                       'ok' if ok else 'commands or targets rejected, or commands clamped',
+                       'piezo_stage (simulated)', values)
 
 
 def _period_ns(rate_hz: float) -> int:

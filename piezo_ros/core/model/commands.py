@@ -50,7 +50,7 @@ class CommandFilter:
     @property
     def rejected(self) -> int:
         """Commands rejected for any reason."""
-        return sum(n for k, n in self.counts.items() if k not in ('clamped', 'ignored_targets'))
+        return sum(n for k, n in self.counts.items() if k != 'clamped')
 
     @property
     def clamped(self) -> int:
