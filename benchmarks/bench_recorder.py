@@ -9,13 +9,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
 from benchmarks.common import write_table
 from benchmarks.procs import Probe, cpu_seconds
 from piezo_ros.cli.processes import child_env
+from piezo_ros.nodes.rclpy_compat import RCLError
 
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 SECONDS = 3.0
@@ -46,7 +46,7 @@ def _run(rate_hz: float, n_topics: int, bag: Path) -> dict:
                 pass
             try:
                 pubs[i % n_topics].publish(Float64(data=float(i)))
-            except _rclpy.RCLError:  # KEEP_ALL history full: the recorder fell behind
+            except RCLError:  # KEEP_ALL history full: the recorder fell behind
                 blocked, n = True, i
                 break
         achieved = n / (time.perf_counter() - start)
@@ -100,7 +100,7 @@ def _crash_window(rate_hz: float, flush_interval_s: float, tmp: Path) -> list:
             while len(sent) < (now - start) * rate_hz:  # never past the end, however slow
                 try:
                     pub.publish(Float64(data=float(len(sent))))
-                except _rclpy.RCLError:  # back-pressure from the recorder: try again
+                except RCLError:  # back-pressure from the recorder: try again
                     break
                 sent.append(time.perf_counter())
         killed, killed_wall = time.perf_counter(), time.time()

@@ -201,7 +201,7 @@ def test_the_bench_reference_process_sends_its_triangle_on_time(tmp_path):
     from ros_helpers import graph
 
     from piezo_ros.core.analysis.closed_loop import REFERENCES
-    from piezo_ros.nodes.intake import wants_info, with_info
+    from piezo_ros.nodes.rclpy_compat import wants_info, with_info
     from rclpy.node import Node
     got: list[tuple[float, int]] = []
     with graph() as g:

@@ -23,6 +23,7 @@ from std_msgs.msg import Float64
 
 from piezo_ros.core import StageParams, names
 from piezo_ros.core.bag import read_joint_states, read_topic, recover_bag
+from piezo_ros.nodes.rclpy_compat import RCLError
 
 pytestmark = pytest.mark.faults
 REPO = Path(__file__).resolve().parents[1]
@@ -68,7 +69,6 @@ def publish_held_back(g, pub, msg, timeout_s: float = 10.0) -> None:
     """Publish on a KEEP_ALL writer, waiting while its history is full of messages the
     readers have not acknowledged (Fast-DDS refuses the write after its blocking time):
     back-pressure, not loss, so the message is sent again until it goes."""
-    from rclpy._rclpy_pybind11 import RCLError
     deadline = time.monotonic() + timeout_s
     while True:
         try:

@@ -17,7 +17,6 @@ import yaml
 from bags import mcap_messages, rosbags_messages
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -27,12 +26,12 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from piezo_ros.core.bag import BagError, BagWriter, read_topic, recover_bag
+from piezo_ros.nodes.rclpy_compat import RCLError
 from piezo_ros.nodes.recorder import RecorderNode
 from piezo_ros.nodes.stage import PiezoStageNode
 from piezo_ros.nodes.waveform import WaveformNode
 
 REPO = Path(__file__).resolve().parents[1]
-RCLError = _rclpy.RCLError
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -323,8 +322,8 @@ from piezo_ros.nodes.fastdds import RECORDER, use_profile
 if sys.argv[1] == 'bounded':
     use_profile(RECORDER)
 import rclpy
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from std_msgs.msg import Float64
+from piezo_ros.nodes.rclpy_compat import RCLError, take
 from test_recorder import KEEP_ALL
 rclpy.init()
 node = rclpy.create_node('held_in_dds')
@@ -337,12 +336,11 @@ try:  # until the reader is full and then the publisher's own history
     while sent < 100_000:
         pub.publish(Float64(data=float(sent)))
         sent += 1
-except rclpy_implementation.RCLError:
+except RCLError:
     pass
 taken = 0
-with sub.handle:
-    while sub.handle.take_message(sub.msg_type, True) is not None:
-        taken += 1
+while take(sub) is not None:
+    taken += 1
 print(sent, taken)
 """
 

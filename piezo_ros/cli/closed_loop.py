@@ -45,7 +45,7 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
     from std_msgs.msg import Float64MultiArray
 
     from piezo_ros.core.cdr import decode_joint_state
-    from piezo_ros.nodes.intake import wants_info, with_info
+    from piezo_ros.nodes.rclpy_compat import wants_info, with_info
 
     ref = REFERENCES[frequency_hz]
     comp = compensator_arguments(compensator)

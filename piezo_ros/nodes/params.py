@@ -9,9 +9,9 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.parameter_service import ParameterService
 
 from piezo_ros.core.model.params import ParameterError, yaml_float_hint
+from piezo_ros.nodes.rclpy_compat import SetParametersService
 
 
 def destroyed_if_refused(init: Callable[..., None]) -> Callable[..., None]:
@@ -102,14 +102,14 @@ def guard(node: Node, names: Iterable[str],
     node.add_on_set_parameters_callback(on_set)
 
 
-class AtomicParameterService(ParameterService):
+class AtomicParameterService(SetParametersService):
     """rclpy's parameter services, except that a SetParameters request is applied all or
     nothing: rclpy applies its parameters one by one, so `ros2 param load` or a client
     setting [beta, gamma] could leave half of a change applied, or refuse a valid pair
     whose first half alone is invalid. Each result then carries the request's outcome."""
 
-    def _set_parameters_callback(self, request, response):
-        node = self._get_node()
+    def set_parameters(self, request, response):
+        node = self.node()
         parameters = [Parameter.from_parameter_msg(p) for p in request.parameters]
         try:
             hint = next(filter(None, (_string_for_a_double(node, p) for p in parameters)), None)

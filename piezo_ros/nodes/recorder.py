@@ -28,7 +28,8 @@ from piezo_ros.core.bag.sequence import SequenceGaps
 from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes import fastdds
 from piezo_ros.nodes.diagnostics import ERROR, OK, diagnostics_publisher, publish_status
-from piezo_ros.nodes.intake import queued_with_info, wants_info, with_info
+from piezo_ros.nodes.intake import queued_with_info
+from piezo_ros.nodes.rclpy_compat import wants_info, with_info
 from piezo_ros.nodes.params import declare, destroyed_if_refused
 from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.spin import run

@@ -14,7 +14,6 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
@@ -23,9 +22,8 @@ from piezo_ros.core import names
 from piezo_ros.core.bag import BagError
 from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes import fastdds
+from piezo_ros.nodes.rclpy_compat import RCLError
 from piezo_ros.nodes.realtime import use_fifo
-
-RCLError = _rclpy.RCLError
 
 EXECUTORS = ('events', 'single')
 

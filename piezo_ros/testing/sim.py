@@ -35,6 +35,7 @@ from rclpy.time_source import TimeSource
 from rosgraph_msgs.msg import Clock
 
 from piezo_ros.core.cdr import clock
+from piezo_ros.nodes.rclpy_compat import take_clock
 from piezo_ros.testing.collect import Collector
 from piezo_ros.testing.domains import DomainLease
 
@@ -281,10 +282,7 @@ class Sim:
         """
         self._sources = []
         for node in self._nodes:
-            source = node._time_source
-            if source._clock_sub is not None:
-                node.destroy_subscription(source._clock_sub)
-                source._clock_sub = None
+            source = take_clock(node)
             if source.ros_time_is_active:
                 self._sources.append(source)
 
