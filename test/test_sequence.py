@@ -4,7 +4,7 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from piezo_ros.core.bag.sequence import SequenceGaps
+from piezo_ros.core.bag.sequence import Losses, SequenceGaps
 
 
 def missing(arrived: list[int]) -> int:
@@ -46,3 +46,58 @@ def test_a_restart_keeps_what_the_old_writer_lost():
     for seq in (1, 2, 3, 7):
         gaps.note(seq)
     assert (gaps.lost, gaps.last) == (1 + 3, 7)
+
+
+class Graph:
+    """The writers of each topic, as a test sets them: the graph a recorder asks."""
+
+    def __init__(self) -> None:
+        self.writers: dict[str, list[str]] = {}
+
+    def __call__(self, topic: str) -> list[str]:
+        return list(self.writers.get(topic, []))
+
+
+def test_losses_count_one_writer_s_gaps_and_a_restart_starts_afresh():
+    graph, said = Graph(), []
+    losses = Losses(graph, said.append)
+    graph.writers['/a'] = ['w1']
+    losses.track('/a')
+    for seq in (1, 2, 5, 6):  # 3 and 4 never came
+        losses.note('/a', seq)
+    graph.writers['/a'] = ['w2']  # the writer restarted: its numbers begin again
+    for seq in (1, 2, 3):
+        losses.note('/a', seq)
+    assert losses.lost == {'/a': 2} and losses.last == {'/a': 3}
+    assert losses.uncounted == set() and not said
+
+
+def test_losses_pause_while_a_topic_has_two_writers_and_keep_what_came_before():
+    graph, said = Graph(), []
+    losses = Losses(graph, said.append)
+    graph.writers['/a'] = ['w1']
+    losses.track('/a')
+    for seq in (10, 12):  # 11 lost
+        losses.note('/a', seq)
+    graph.writers['/a'] = ['w1', 'w2']
+    for seq in (1, 13, 2, 14):  # two writers' numbers interleaved: no count of either
+        losses.note('/a', seq)
+    assert losses.paused('/a') and losses.lost == {'/a': 1} and '/a' in losses.uncounted
+    assert said == ['/a has 2 publishers: its losses are not counted until it has one again']
+    assert not losses.resume('/a')  # still two
+    graph.writers['/a'] = ['w2']
+    assert losses.resume('/a') and not losses.paused('/a')
+    for seq in (3, 5):  # 4 lost, counted from the next number on
+        losses.note('/a', seq)
+    assert losses.lost == {'/a': 2}
+
+
+def test_a_topic_that_starts_with_two_writers_is_counted_once_one_is_left():
+    graph = Graph()
+    losses = Losses(graph)
+    graph.writers['/b'] = ['w1', 'w2']
+    losses.track('/b')
+    losses.note('/b', 1)
+    losses.note('/b', 7)
+    assert losses.paused('/b') and losses.uncounted == {'/b'} and losses.lost == {'/b': 0}
+    assert not losses.resume('/untracked') and not losses.paused('/untracked')

@@ -24,7 +24,7 @@ from piezo_ros.core import names
 from piezo_ros.core.bag import BackgroundWriter, BagError, BagWriter, message_definition
 from piezo_ros.core.bag.copies import CopyFilter, sample_key
 from piezo_ros.core.bag.metadata import qos_yaml
-from piezo_ros.core.bag.sequence import SequenceGaps
+from piezo_ros.core.bag.sequence import Losses
 from piezo_ros.core.model.params import ParameterError
 from piezo_ros.nodes import fastdds
 from piezo_ros.nodes.diagnostics import ERROR, OK, diagnostics_publisher, publish_status
@@ -117,12 +117,9 @@ class RecorderNode(Node):
         self._copies: dict[str, CopyFilter] = {}
         self._skipped: set[str] = set()
         self._received: dict[str, int] = {}
-        # gaps in the sequence numbers of a topic's one publisher; not counted (None) while
-        # it has several (see core/bag/sequence.py)
-        self._gaps: dict[str, SequenceGaps | None] = {}
-        self._writer_of: dict[str, tuple] = {}
-        self._lost_earlier: dict[str, int] = {}
-        self._uncounted: set[str] = set()  # topics that had several publishers at a time
+        self._losses = Losses(lambda topic: [tuple(p.endpoint_gid) for p in
+                                             self.get_publishers_info_by_topic(topic)],
+                              self.get_logger().info)
         self._param_clients = {name: AsyncParameterClient(self, name)
                                for name in self._p['provenance_nodes']}
         self._provenance_pending: set[str] = set(self._param_clients)
@@ -164,13 +161,12 @@ class RecorderNode(Node):
     def lost(self) -> dict[str, int]:
         """Per topic, messages its publisher sent that never came (gaps in its sequence
         numbers): overwritten by a KEEP_LAST publisher's history, or dropped best effort."""
-        return {t: self._lost_earlier.get(t, 0) + (g.lost if g is not None else 0)
-                for t, g in self._gaps.items()}
+        return self._losses.lost
 
     @property
     def uncounted(self) -> set[str]:
         """Topics whose losses were not counted for a while: they had several publishers."""
-        return set(self._uncounted)
+        return self._losses.uncounted
 
     @property
     def mixed(self) -> dict[str, int]:
@@ -193,7 +189,7 @@ class RecorderNode(Node):
             self._write_queued(topic, sub, None)
         self._writer.add_metadata(names.LOSSES_RECORD, {
             names.LOSSES_KEY: json.dumps(self.lost),
-            'not_counted_for_a_while': json.dumps(sorted(self._uncounted))})
+            'not_counted_for_a_while': json.dumps(sorted(self.uncounted))})
         closed = False
         deadline = time.monotonic() + self._p['close_timeout_s']
         try:
@@ -229,8 +225,8 @@ class RecorderNode(Node):
         if self._late:
             self.get_logger().info('subscribed after the start: ' + ', '.join(
                 f'{t} at {s:.2f} s' for t, s in sorted(self._late.items(), key=lambda i: i[1])))
-        if self._uncounted:
-            self.get_logger().info(f'losses not counted on {sorted(self._uncounted)} while it '
+        if self.uncounted:
+            self.get_logger().info(f'losses not counted on {sorted(self.uncounted)} while it '
                                    'had several publishers: the message info names none')
         if self._writer.waited_s > 0.0:
             self.get_logger().warning(
@@ -254,8 +250,8 @@ class RecorderNode(Node):
             wanted = topic in self._wanted or (self._p['all_topics'] and '/_' not in topic)
             if wanted and topic not in self._subs and topic not in self._skipped:
                 self._subscribe(topic, types[0])
-            elif topic in self._gaps and self._gaps[topic] is None:
-                self._count_again(topic)
+            elif self._losses.paused(topic):
+                self._losses.resume(topic)
             if topic in self._reliable and topic not in self._second and any(
                     p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
                     for p in self.get_publishers_info_by_topic(topic)):
@@ -294,10 +290,7 @@ class RecorderNode(Node):
                                qos_yaml([qos_dict(q) for q in offered]),
                                str(publishers[0].topic_type_hash))
         self._received[topic] = 0
-        self._gaps[topic] = SequenceGaps() if len(publishers) == 1 else None
-        if len(publishers) > 1:
-            self._uncounted.add(topic)
-        self._writer_of[topic] = tuple(publishers[0].endpoint_gid)
+        self._losses.track(topic)
         self._subs[topic] = self._reader(topic, msg_class, qos)
         if qos.reliability == ReliabilityPolicy.RELIABLE:
             self._reliable.add(topic)
@@ -340,36 +333,9 @@ class RecorderNode(Node):
             writer.make_room()  # a slow disk holds the executor back here, before the stamp
             self._writer.write(topic, data, clock.now().nanoseconds)
             self._received[topic] += 1
-            self._count_gaps(topic, info['publication_sequence_number'])
+            self._losses.note(topic, info['publication_sequence_number'])
             if self._received[topic] == 1:  # who waits for a recording to begin hears it now
                 self._publish_diagnostics()
-
-    def _count_again(self, topic: str) -> None:
-        """Count a topic's gaps again once it has one publisher: from its next number."""
-        publishers = self.get_publishers_info_by_topic(topic)
-        if len(publishers) == 1:
-            self._gaps[topic] = SequenceGaps()
-            self._writer_of[topic] = tuple(publishers[0].endpoint_gid)
-
-    def _count_gaps(self, topic: str, seq: int) -> None:
-        gaps = self._gaps[topic]
-        if gaps is None:
-            return
-        if gaps.last is not None and seq != gaps.last + 1:
-            # a gap, or a number from another writer: ask the graph which (a reader gets
-            # no sample from a writer it has not discovered)
-            publishers = self.get_publishers_info_by_topic(topic)
-            if len(publishers) > 1:
-                self._lost_earlier[topic] = self.lost[topic]
-                self._gaps[topic] = None
-                self._uncounted.add(topic)
-                self.get_logger().info(f'{topic} has {len(publishers)} publishers: its '
-                                       'losses are not counted until it has one again')
-                return
-            if publishers and tuple(publishers[0].endpoint_gid) != self._writer_of[topic]:
-                self._writer_of[topic] = tuple(publishers[0].endpoint_gid)
-                gaps.restart()  # a new publisher (restarted): its own numbers
-        gaps.note(seq)
 
     def _publish_diagnostics(self) -> None:
         """Per topic, messages received and written; the writer's backlog and error."""
@@ -382,8 +348,7 @@ class RecorderNode(Node):
                   **{f'{t} written': written.get(t, 0) for t in sorted(self._received)},
                   **{f'{t} heard twice': n for t, n in sorted(self.mixed.items())},
                   **{f'{t} lost': n for t, n in sorted(self.lost.items())},
-                  **{names.last_sequence_key(t): g.last for t, g in sorted(self._gaps.items())
-                     if g is not None and g.last is not None}}
+                  **{names.last_sequence_key(t): n for t, n in sorted(self._losses.last.items())}}
         closed = self.finished.done()
         publish_status(self, self._pub_diag, ERROR if error is not None else OK,
                        f'writing failed: {error}' if error is not None else

@@ -8,6 +8,8 @@ gaps only while it has a single publisher.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable, Sequence
+
 WINDOW = 1 << 15  # how far back a missing number may still arrive (a second reader's copy)
 
 
@@ -50,3 +52,83 @@ class SequenceGaps:
         old writer's gaps stay counted."""
         self._final = self.lost
         self._holes, self.last = [], None
+
+
+class Losses:
+    """Per topic, the messages its writer sent that never came, as a recorder sees them.
+
+    Counts a topic while the graph shows one writer for it; a number that does not follow
+    the last asks the graph whether another writer joined (counting pauses while there are
+    several, and resumes from the next number once one is left) or the writer was replaced
+    (its numbers start again), or whether it is a gap (a reader gets no sample from a writer
+    it has not discovered, so the graph already shows whoever sent it).
+
+    Args:
+        writers: The graph: the identities (DDS endpoint GIDs) of a topic's writers now.
+        log: Told in a sentence when a topic's counting pauses.
+    """
+
+    def __init__(self, writers: Callable[[str], Sequence[Hashable]],
+                 log: Callable[[str], None] = lambda _message: None) -> None:
+        self._writers, self._log = writers, log
+        self._gaps: dict[str, SequenceGaps | None] = {}  # None: paused, several writers
+        self._writer_of: dict[str, Hashable] = {}
+        self._earlier: dict[str, int] = {}  # lost before a pause
+        self._paused_once: set[str] = set()
+
+    def track(self, topic: str) -> None:
+        """Start counting topic (paused if it has several writers now)."""
+        self._earlier.setdefault(topic, 0)
+        self._gaps[topic] = None
+        if not self.resume(topic):
+            self._paused_once.add(topic)
+
+    def resume(self, topic: str) -> bool:
+        """Count a paused topic again if it has one writer now, from its next number;
+        whether the topic is being counted."""
+        if topic not in self._gaps or self._gaps[topic] is not None:
+            return topic in self._gaps
+        writers = self._writers(topic)
+        if len(writers) != 1:
+            return False
+        self._gaps[topic], self._writer_of[topic] = SequenceGaps(), writers[0]
+        return True
+
+    def paused(self, topic: str) -> bool:
+        """Whether topic is tracked but not counted now (several writers)."""
+        return topic in self._gaps and self._gaps[topic] is None
+
+    def note(self, topic: str, seq: int) -> None:
+        """One message of topic, by its publication sequence number."""
+        gaps = self._gaps[topic]
+        if gaps is None:
+            return
+        if gaps.last is not None and seq != gaps.last + 1:
+            writers = self._writers(topic)
+            if len(writers) > 1:
+                self._earlier[topic] += gaps.lost
+                self._gaps[topic] = None
+                self._paused_once.add(topic)
+                self._log(f'{topic} has {len(writers)} publishers: its losses are not counted '
+                          'until it has one again')
+                return
+            if writers and writers[0] != self._writer_of[topic]:
+                self._writer_of[topic] = writers[0]
+                gaps.restart()  # a new writer (restarted): its own numbers
+        gaps.note(seq)
+
+    @property
+    def lost(self) -> dict[str, int]:
+        """Per topic tracked, messages sent that never came."""
+        return {t: self._earlier[t] + (g.lost if g is not None else 0)
+                for t, g in self._gaps.items()}
+
+    @property
+    def uncounted(self) -> set[str]:
+        """Topics not counted for a while: they had several writers at a time."""
+        return set(self._paused_once)
+
+    @property
+    def last(self) -> dict[str, int]:
+        """Per topic counted, the highest sequence number so far."""
+        return {t: g.last for t, g in self._gaps.items() if g is not None and g.last is not None}
