@@ -271,3 +271,25 @@ def test_targets_that_cannot_be_used_are_refused_and_counted():
             pub.publish(msg)
         g.wait_for(lambda: ctl.bad_targets == len(bad), what='the refusals')
         assert ctl.servo.target[0] == 12e-6
+
+
+def test_the_controller_and_the_stage_s_servo_declare_one_servo_law():
+    """The same parameters, defaults and types in both, and a per-joint compensator (an
+    array, one value per joint) taken by the controller as by the stage."""
+    from piezo_ros.nodes.controller import PARAMETERS
+    from piezo_ros.nodes.stage import SERVO
+    stage_law = {n: (v, d.dynamic_typing) for n, v, d in SERVO}
+    law = {n: (v, d.dynamic_typing) for n, v, d in PARAMETERS if n in stage_law}
+    assert len(law) == 15 and all(stage_law[n] == law[n] for n in law)
+    d = [1.0e-6, 1.3e-6]
+    with started(joint_names=['x', 'y']) as (g, stage, probe):
+        ctl = controller(g, compensator_d=d)
+        other = g.add(ControllerNode(context=g.context, parameter_overrides=[
+            Parameter('use_sim_time', value=True), Parameter('compensator_d', value=d * 2)]))
+        for k in range(1, 50):
+            if ctl.servo is not None and other.bad_feedback:
+                break
+            probe.tick(T0_NS + k * P_NS)
+        assert [p.d for p in ctl.servo.compensator] == d
+        # four values for the stage's two joints: the feedback is refused, nothing sent
+        assert other.servo is None and other.commands_sent == 0

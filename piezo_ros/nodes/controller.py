@@ -12,36 +12,24 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_ros.core import names
 from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, decode_float64, float64_multi_array
-from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S, Servo,
-                                          check_compensator, servo_settings)
+from piezo_ros.core.control.servo import Servo, check_compensator, servo_settings
 from piezo_ros.core.control.targets import target_fault
-from piezo_ros.core.model.params import (PHYSICAL, VOLTAGE_MAX_V, VOLTAGE_MIN_V,
-                                         ParameterError, StageParams, joint_limits)
+from piezo_ros.core.model.params import (VOLTAGE_MAX_V, VOLTAGE_MIN_V,
+                                         ParameterError, joint_limits)
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
-                                    destroyed_if_refused, guard)
+                                    destroyed_if_refused, guard, servo_parameters)
 from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.spin import run
 
-_D, _G = StageParams(), PidGains()
 # the servo's nominal period (the stage's default rate): the PID takes each sample's own
 # interval from the stamps; a creep compensator advances by it between samples
 PERIOD_S = 1e-3
 PARAMETERS = (
-    ('feedforward', True, describe('add the inverse hysteresis of the compensator')),
-    ('kp', _G.kp, describe('proportional gain [V/m]')),
-    ('ki', _G.ki, describe('integral gain [V/(m s)]')),
-    ('kd', _G.kd, describe('derivative gain [V s/m], on the measurement')),
-    ('derivative_filter_s', _G.derivative_filter_s, describe('derivative filter [s]')),
-    ('slew_v_per_s', SLEW_NONE_V_PER_S, describe('largest output change [V/s]; 1.0e12 = none')),
     ('voltage_min', VOLTAGE_MIN_V, describe('lowest voltage to command [V], as the stage\'s')),
     ('voltage_max', VOLTAGE_MAX_V, describe('highest voltage to command [V], as the stage\'s')),
     ('stale_periods', 10, describe('feedback missing this many periods is stale')),
-    (COMPENSATOR_FILE[0], COMPENSATOR_FILE[1], describe(COMPENSATOR_FILE[2])),
-) + tuple((f'compensator_{n}', getattr(_D, n), describe(
-    f'the controller\'s model of the stage, {n} (a number, or one per joint)'))
-    for n in PHYSICAL)
+) + servo_parameters()
 
 
 def _check(values: dict[str, Any], joint_names: list[str]):
@@ -70,9 +58,12 @@ class ControllerNode(Node):
         AtomicParameterService(self)
         self._joints: list[str] = []  # those of the first feedback
         self._decode = JointStateDecoder()  # the feedback's layout, read once
-        _check(declare(self, PARAMETERS), ['joint'])  # refused at start-up, not at feedback
+        # refused at start-up, not at feedback; the joints are the feedback's, so until it
+        # comes a per-joint compensator is checked for as many joints as its arrays give
+        values = declare(self, PARAMETERS)
+        _check(values, _placeholder_joints(values))
         guard(self, [n for n, _, _ in PARAMETERS],
-              lambda v: _check(v, self._joints or ['joint']))
+              lambda v: _check(v, self._joints or _placeholder_joints(v)))
         self.add_post_set_parameters_callback(lambda _p: self._rebuild())
         self._servo: Servo | None = None
         self._last_stamp_ns: int | None = None
@@ -143,8 +134,12 @@ class ControllerNode(Node):
             return
         self._last_seen_ns = self.get_clock().now().nanoseconds
         if self._servo is None:
+            try:
+                self._servo = self._make(joints)
+            except ParameterError as exc:  # a per-joint compensator for other joints
+                self._refuse(f'the compensator does not fit joints {joints}: {exc}')
+                return
             self._joints = joints
-            self._servo = self._make(self._joints)
             self._servo.target[:] = x
             self._servo.engage(effort, x)
             self._last_stamp_ns = stamp
@@ -224,6 +219,13 @@ class ControllerNode(Node):
                   'targets_clamped': self._servo.targets_clamped if self._servo else 0}
         publish_status(self, self._pub_diag, WARN if self.stale else OK,
                        'feedback stale' if self.stale else 'ok', 'piezo_controller', values)
+
+
+def _placeholder_joints(values: dict[str, Any]) -> list[str]:
+    """Names for as many joints as the longest compensator_* array gives (one if none)."""
+    lengths = [np.size(v) for n, v in values.items()
+               if n.startswith('compensator_') and not isinstance(v, str)]
+    return [f'joint{i}' for i in range(max(lengths, default=1))]
 
 
 def _unfit(joints: list[str], values: np.ndarray, field: str) -> str:

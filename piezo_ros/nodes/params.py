@@ -10,7 +10,9 @@ from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from piezo_ros.core.model.params import ParameterError, yaml_float_hint
+from piezo_ros.core.control.pid import PidGains
+from piezo_ros.core.control.servo import COMPENSATOR_FILE, SLEW_NONE_V_PER_S
+from piezo_ros.core.model.params import PHYSICAL, ParameterError, StageParams, yaml_float_hint
 from piezo_ros.nodes.rclpy_compat import SetParametersService
 
 
@@ -37,6 +39,33 @@ def describe(description: str, low: float | None = None,
     if low is not None and high is not None:
         descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high)]
     return descriptor
+
+
+PER_JOINT = ' (a number for every joint, or an array with one per joint)'
+
+
+def per_joint(description: str) -> ParameterDescriptor:
+    """A descriptor for a number of every joint or an array of one per joint."""
+    return ParameterDescriptor(description=description + PER_JOINT, dynamic_typing=True)
+
+
+def servo_parameters(scope: str = '') -> tuple[tuple[str, Any, ParameterDescriptor], ...]:
+    """The servo law's parameters (core.control.servo.servo_settings reads them), as the
+    stage's servo and piezo_controller declare them; scope begins each description."""
+    gains, model = PidGains(), StageParams()
+    return (
+        ('feedforward', True, describe(f'{scope}add the inverse hysteresis of the compensator')),
+        ('kp', gains.kp, describe(f'{scope}proportional gain [V/m]')),
+        ('ki', gains.ki, describe(f'{scope}integral gain [V/(m s)]')),
+        ('kd', gains.kd, describe(f'{scope}derivative gain [V s/m], on the measurement')),
+        ('derivative_filter_s', gains.derivative_filter_s,
+         describe(f'{scope}time constant of the derivative filter [s]')),
+        ('slew_v_per_s', SLEW_NONE_V_PER_S,
+         describe(f'{scope}largest output change [V/s]; 1.0e12 = none')),
+        (COMPENSATOR_FILE[0], COMPENSATOR_FILE[1], describe(scope + COMPENSATOR_FILE[2])),
+    ) + tuple((f'compensator_{n}', getattr(model, n), per_joint(
+        f'{scope}the compensator\'s model of the stage, {n} (Table 1 unless set)'))
+        for n in PHYSICAL)
 
 
 def declare(node: Node, specs: Iterable[tuple[str, Any, ParameterDescriptor]]) -> dict[str, Any]:

@@ -20,13 +20,12 @@ from piezo_ros.core import names
 from piezo_ros.core.cdr import (UNDECODABLE, JointStateDecoder, JointStateEncoder,
                                 decode_float64, decode_float64_multi_array)
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import (COMPENSATOR_FILE, SLEW_NONE_V_PER_S,
-                                          TARGET_PREDICTIONS, SensorModel, Servo, TargetRamp,
+from piezo_ros.core.control.servo import (TARGET_PREDICTIONS, SensorModel, Servo, TargetRamp,
                                           check_compensator, servo_settings)
 from piezo_ros.core.control.targets import target_fault
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
-from piezo_ros.core.model.params import (PHYSICAL, RATE_HZ_MAX, RATE_HZ_MIN,
-                                         VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
+from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, VOLTAGE_MAX_V,
+                                         VOLTAGE_MIN_V, ParameterError,
                                          StageParams, check_finite_model, joint_limits,
                                          joint_params, validate_joint_names, validate_rate)
 from piezo_ros.core.model.runner import StageRunner
@@ -34,18 +33,13 @@ from piezo_ros.core.model.stage import PiezoStage
 from piezo_ros.nodes.diagnostics import OK, WARN, diagnostics_publisher, publish_status
 from piezo_ros.nodes.intake import queued
 from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
-                                    destroyed_if_refused, guard)
+                                    destroyed_if_refused, guard, per_joint, servo_parameters)
 from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
 from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
 SERVO_RATE_HZ_MAX = 50000.0  # a piezo controller's servo cycle: 20 us
-PER_JOINT = ' (a number for every joint, or an array with one per joint)'
-
-
-def _dynamic(description: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description + PER_JOINT, dynamic_typing=True)
 
 
 def _elements(description: str, shared: str | None = None) -> ParameterDescriptor:
@@ -56,17 +50,17 @@ def _elements(description: str, shared: str | None = None) -> ParameterDescripto
 
 PARAMETERS = (
     ('rate_hz', 1000.0, describe('model step and publish rate [Hz]', RATE_HZ_MIN, RATE_HZ_MAX)),
-    ('m', _DEFAULTS.m, _dynamic('moving mass [kg], > 0')),
-    ('b', _DEFAULTS.b, _dynamic('damping [N s/m], >= 0')),
-    ('k', _DEFAULTS.k, _dynamic('stiffness [N/m], > 0')),
-    ('d', _DEFAULTS.d, _dynamic('piezoelectric constant [m/V], > 0')),
-    ('alpha', _DEFAULTS.alpha, _dynamic('Bouc-Wen alpha, >= 0')),
-    ('beta', _DEFAULTS.beta, _dynamic('Bouc-Wen beta [1/V], >= |gamma|')),
-    ('gamma', _DEFAULTS.gamma, _dynamic('Bouc-Wen gamma [1/V], |gamma| <= beta')),
-    ('f_ext', _DEFAULTS.f_ext, _dynamic('external force on the stage [N]')),
-    ('d_quadratic', _DEFAULTS.d_quadratic, _dynamic(
+    ('m', _DEFAULTS.m, per_joint('moving mass [kg], > 0')),
+    ('b', _DEFAULTS.b, per_joint('damping [N s/m], >= 0')),
+    ('k', _DEFAULTS.k, per_joint('stiffness [N/m], > 0')),
+    ('d', _DEFAULTS.d, per_joint('piezoelectric constant [m/V], > 0')),
+    ('alpha', _DEFAULTS.alpha, per_joint('Bouc-Wen alpha, >= 0')),
+    ('beta', _DEFAULTS.beta, per_joint('Bouc-Wen beta [1/V], >= |gamma|')),
+    ('gamma', _DEFAULTS.gamma, per_joint('Bouc-Wen gamma [1/V], |gamma| <= beta')),
+    ('f_ext', _DEFAULTS.f_ext, per_joint('external force on the stage [N]')),
+    ('d_quadratic', _DEFAULTS.d_quadratic, per_joint(
         'quadratic input term [m/V^2]: the force is k (d u + d_quadratic u^2 - z) + f_ext')),
-    ('sensor_offset', _DEFAULTS.sensor_offset, _dynamic(
+    ('sensor_offset', _DEFAULTS.sensor_offset, per_joint(
         'the position sensor\'s zero [m], added to the published position')),
     ('creep_time_constants_s', [], _elements(
         'time constant of each creep element [s], > 0; [] = no creep')),
@@ -80,10 +74,9 @@ PARAMETERS = (
     ('pi_weights', [], _elements(
         'prandtl_ishlinskii: weight of each stop [m/V], >= 0, summing to less than d',
         'pi_thresholds')),
-    ('voltage_min', VOLTAGE_MIN_V, _dynamic('lowest voltage the amplifier applies [V]')),
-    ('voltage_max', VOLTAGE_MAX_V, _dynamic('highest voltage the amplifier applies [V]')),
+    ('voltage_min', VOLTAGE_MIN_V, per_joint('lowest voltage the amplifier applies [V]')),
+    ('voltage_max', VOLTAGE_MAX_V, per_joint('highest voltage the amplifier applies [V]')),
 )
-_GAINS = PidGains()
 SERVO = (
     ('servo', False, describe('close the loop on the position sensor: targets from position '
                               'and joint_commands position [m]; voltage commands refused')),
@@ -91,26 +84,15 @@ SERVO = (
         'servo: the rate the servo, the sensor and the model run at [Hz], a whole multiple of '
         f'rate_hz up to {SERVO_RATE_HZ_MAX:g}; 0.0 = rate_hz (joint_states keep rate_hz)',
         0.0, SERVO_RATE_HZ_MAX)),
-    ('feedforward', True, describe('servo: add the inverse hysteresis of the compensator')),
-    ('kp', _GAINS.kp, describe('servo: proportional gain [V/m]')),
-    ('ki', _GAINS.ki, describe('servo: integral gain [V/(m s)]')),
-    ('kd', _GAINS.kd, describe('servo: derivative gain [V s/m], on the measurement')),
-    ('derivative_filter_s', _GAINS.derivative_filter_s,
-     describe('servo: time constant of the derivative filter [s]')),
-    ('slew_v_per_s', SLEW_NONE_V_PER_S,
-     describe('servo: largest output change [V/s]; 1.0e12 = none')),
     ('sensor_noise_rms_m', 0.0, describe('white noise on the sensor reading [m], 0 = none')),
     ('sensor_resolution_m', 0.0, describe('sensor quantisation step [m], 0 = none')),
     ('sensor_bandwidth_hz', 0.0, describe('sensor first-order bandwidth [Hz], 0 = none')),
     ('sensor_seed', 0, describe('seed of the sensor noise')),
-    (COMPENSATOR_FILE[0], COMPENSATOR_FILE[1], describe('servo: ' + COMPENSATOR_FILE[2])),
     ('target_prediction', TARGET_PREDICTIONS[0], describe(
         'servo: between targets, hold the last (hold) or continue it along the slope from '
         'the one before, for at most their interval (ramp: a faster servo then follows a '
         'trajectory sent sample by sample)')),
-) + tuple((f'compensator_{n}', getattr(_DEFAULTS, n), _dynamic(
-    f'servo: the compensator\'s model, {n} (Table 1, as the plant, unless set)'))
-    for n in PHYSICAL)
+) + servo_parameters('servo: ')
 OUTPUTS = (names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT, names.HYSTERESIS,
            names.APPLIED_VOLTAGE)
 # what the stage refuses or sets aside itself, in diagnostics beside the command filter's
