@@ -13,11 +13,11 @@ def main() -> None:
     runs = experiments()
     rows = []
     for mode in MODES:
-        row = [mode, 'offline']
+        row = [mode.label, 'offline']
         for f in REFERENCES:
             for c in ('nominal', 'mismatched'):
                 r = next(x for x in runs
-                         if (x.mode, x.frequency_hz, x.compensator) == (mode, f, c))
+                         if (x.mode, x.frequency_hz, x.compensator) == (mode.label, f, c))
                 row.append(f'{r.rms_percent():.3g} / {r.max_percent():.3g}')
         rows.append(row + ['', '', '', ''])
     for host in ('servo', 'controller'):
@@ -25,13 +25,13 @@ def main() -> None:
         for f in REFERENCES:
             for name, comp in (('nominal', StageParams()), ('mismatched', MISMATCHED)):
                 twin = next(x for x in runs if (x.mode, x.frequency_hz, x.compensator) == (
-                    MODES[-1], f, name)).rms_percent()
+                    MODES[-1].label, f, name)).rms_percent()
                 r = through_nodes(host, f, comp)
                 cells.append(f'{r["rms"]:.3g} / {r["max"]:.3g} ({r["rms"] / twin:.2f}x the '
                              'twin)')
                 extra.append((f'{r["cpu"]:.2f}', f'{r.get("p50_ms", float("nan")):.3f}',
                               f'{r.get("p99_ms", float("nan")):.3f}', f'{r["silent_ms"]:.0f}'))
-        rows.append([MODES[-1], f'{host} over DDS, 1 kHz, wall time', *cells,
+        rows.append([MODES[-1].label, f'{host} over DDS, 1 kHz, wall time', *cells,
                      *(' / '.join(column) for column in zip(*extra))])
     write_table('closed_loop', 'Closed-loop tracking of a 0 -> 60 µm triangle, RMS / max '
                 'error in % of the range',

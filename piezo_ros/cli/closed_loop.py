@@ -149,7 +149,7 @@ def nodes_table(offline, frequency: float) -> str:
         for name, comp in (('nominal', StageParams()), ('mismatched', MISMATCHED)):
             r = through_nodes(host, frequency, comp)
             twin = next(x for x in offline if (x.mode, x.frequency_hz, x.compensator) == (
-                MODES[-1], frequency, name)).rms_percent()
+                MODES[-1].label, frequency, name)).rms_percent()
             lines.append(f'| {host} over DDS, 1 kHz, wall time | {name} | {r["rms"]:.3g} / '
                          f'{r["max"]:.3g} | {twin:.3g} | {r["rms"] / twin:.2f} | '
                          f'{r["silent_ms"]:.0f} |')

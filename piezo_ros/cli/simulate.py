@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from piezo_ros.core.identify.data import VOLTS_MAX, InputError, check_grid, read_columns
+from piezo_ros.core.identify.data import InputError, check_grid, check_range, read_columns
 from piezo_ros.core.identify.simulate import HOLDS, Sampled, displacement
-from piezo_ros.core.model.params import ParameterError, StageParams
+from piezo_ros.core.model.params import DRIVE_VOLTS_MAX, ParameterError, StageParams
 from piezo_ros.core.paramfile import stage_joints
 MIN_SAMPLES = 2
 
@@ -43,10 +43,7 @@ def _input(path: Path, columns: list[str]) -> tuple[np.ndarray, np.ndarray, floa
     if len(data) < MIN_SAMPLES:
         raise InputError(f'{path}: {len(data)} samples, at least {MIN_SAMPLES} needed')
     t, u = data[:, 0], data[:, 1]
-    beyond = np.flatnonzero(np.abs(u) > VOLTS_MAX)
-    if beyond.size:
-        raise InputError(f'{path}: a voltage of {u[beyond[0]]:g} V at sample {beyond[0]}, '
-                         f'beyond {VOLTS_MAX:g} V; is its unit right?')
+    check_range(str(path), u, DRIVE_VOLTS_MAX, 'voltage', 'V')
     dt, _ = check_grid(str(path), t, gaps=False)
     return t, u, dt
 

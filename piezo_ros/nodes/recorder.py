@@ -299,12 +299,12 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording {topic} ({msgtype})')
 
     def _reader(self, topic: str, msg_class, qos: QoSProfile):
-        holder: dict[str, Any] = {}
-        holder['sub'] = wants_info(self.create_subscription(
-            msg_class, topic, with_info(
-                lambda data, info: self._on_message(topic, holder['sub'], data, info)),
-            qos, raw=True))
-        return holder['sub']
+        def on_message(data: bytes, info: dict) -> None:
+            self._on_message(topic, sub, data, info)  # sub: assigned before any message
+
+        sub = wants_info(self.create_subscription(msg_class, topic, with_info(on_message), qos,
+                                                  raw=True))
+        return sub
 
     def _add_best_effort_reader(self, topic: str) -> None:
         """A reliable reader cannot match a best-effort publisher: read the topic best effort

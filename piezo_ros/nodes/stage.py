@@ -332,9 +332,9 @@ class PiezoStageNode(Node):
             return
         for event in applied:
             # effort: the voltages from the stamp on; a return to rest also carries the state
-            # set then (zero), which marks it on the timeline
-            still = self._zeros if event.rest else self._no_values
-            self._pub_applied.publish(self._encoder.encode(event.t_ns, still, still,
+            # set then (zero), which marks it on the timeline (core.model.runner.rest_marks)
+            state = self._zeros if event.rest else self._no_values
+            self._pub_applied.publish(self._encoder.encode(event.t_ns, state, state,
                                                            event.voltage))
             self._applied_published += 1
 

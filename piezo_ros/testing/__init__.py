@@ -43,13 +43,12 @@ def assert_tracks_model(states, applied, params, tolerance_percent: float,
     import numpy as np
 
     from piezo_ros.core.model.replay import replay
-    from piezo_ros.core.model.runner import Applied
+    from piezo_ros.core.model.runner import applied_timeline
 
     s = states.joint_states() if hasattr(states, 'joint_states') else states
     a = applied.joint_states() if hasattr(applied, 'joint_states') else applied
     stamps = np.round(s.t * 1e9).astype(np.int64)
-    events = [Applied(int(round(t * 1e9)), u, rest=not np.isnan(x[0]))
-              for t, u, x in zip(a.t, a.effort, a.position)]
+    events = applied_timeline(np.round(a.t * 1e9).astype(np.int64), a.effort, a.position)
     joints = params if isinstance(params, (list, tuple)) else [params] * len(s.names)
     twin = replay(joints, events, stamps).displacement
     span = np.maximum(np.ptp(s.position, axis=0), 1e-300)

@@ -18,8 +18,23 @@ MISMATCHED = PLANT.with_values(alpha=PLANT.alpha * 1.1, beta=PLANT.beta * 0.8,
                                gamma=PLANT.gamma * 0.8)
 # the corners rounded over 5 % of the period: the inverse dynamics needs a finite r''
 REFERENCES = {1.0: RoundedTriangle(SPAN_M, 1.0, 0.05), 10.0: RoundedTriangle(SPAN_M, 10.0, 0.005)}
-MODES = ('open loop, linear gain', 'inverse hysteresis', 'inverse hysteresis + dynamics', 'PID',
-         'feedforward + PID', 'in-device servo (PID + inverse hysteresis)')
+
+
+@dataclass(frozen=True)
+class Mode:
+    """A way to position the stage: its feedforward (none, 'linear' gain, inverse
+    'hysteresis', or inverse hysteresis and 'dynamics') and its feedback (none, 'pid' on
+    the stage's x, or the in-device 'servo' law)."""
+
+    label: str
+    feedforward: str | None
+    feedback: str | None = None
+
+
+MODES = (Mode('open loop, linear gain', 'linear'), Mode('inverse hysteresis', 'hysteresis'),
+         Mode('inverse hysteresis + dynamics', 'dynamics'), Mode('PID', None, 'pid'),
+         Mode('feedforward + PID', 'dynamics', 'pid'),
+         Mode('in-device servo (PID + inverse hysteresis)', None, 'servo'))
 
 
 @dataclass(frozen=True)
@@ -55,7 +70,7 @@ def linear_gain(p: StageParams) -> float:
     return SPAN_M / float(np.ravel(u_peak)[-1])
 
 
-def run(mode: str, frequency_hz: float, compensator: StageParams, dt_s: float = 1e-3,
+def run(mode: Mode, frequency_hz: float, compensator: StageParams, dt_s: float = 1e-3,
         periods: int = 3, gains: PidGains = PidGains()) -> np.ndarray:
     """x at each sample of `periods` periods of the reference, for one mode."""
     ref = REFERENCES[frequency_hz]
@@ -63,19 +78,16 @@ def run(mode: str, frequency_hz: float, compensator: StageParams, dt_s: float = 
     t = np.arange(n) * dt_s
     r = ref.sample(t)[0]
     stage = PiezoStage(PLANT, dt_s)
-    if mode == 'open loop, linear gain':
-        u = r / linear_gain(compensator)
-    elif mode in ('inverse hysteresis', 'inverse hysteresis + dynamics'):
-        u = feedforward(ref.sample, t, dt_s, [compensator], mode.endswith('dynamics'))[:, 0]
-    else:
-        u = None
+    ff = (r / linear_gain(compensator) if mode.feedforward == 'linear' else
+          feedforward(ref.sample, t, dt_s, [compensator], mode.feedforward == 'dynamics')[:, 0]
+          if mode.feedforward else np.zeros(n))
     x = np.empty(n)
-    if u is not None:
+    if mode.feedback is None:
         for k in range(n):
             x[k] = stage.x[0]
-            stage.step(np.clip(u[k], VOLTAGE_MIN_V, VOLTAGE_MAX_V))
+            stage.step(np.clip(ff[k], VOLTAGE_MIN_V, VOLTAGE_MAX_V))
         return x
-    if mode.startswith('in-device servo'):
+    if mode.feedback == 'servo':
         servo = Servo([compensator], gains, np.array([VOLTAGE_MIN_V]), np.array([VOLTAGE_MAX_V]),
                       dt_s)
         servo.engage(stage.u, stage.x)
@@ -84,8 +96,6 @@ def run(mode: str, frequency_hz: float, compensator: StageParams, dt_s: float = 
             servo.target[:] = r[k]
             stage.step(servo.step(stage.x))
         return x
-    ff = (feedforward(ref.sample, t, dt_s, [compensator])[:, 0] if mode == 'feedforward + PID'
-          else np.zeros(n))
     pid = Pid(gains, np.array([VOLTAGE_MIN_V]), np.array([VOLTAGE_MAX_V]))
     for k in range(n):
         x[k] = stage.x[0]
@@ -101,7 +111,7 @@ def experiments(dt_s: float = 1e-3) -> list[Tracking]:
             for mode in MODES:
                 x = run(mode, f, comp, dt_s)
                 t = np.arange(x.size) * dt_s
-                out.append(Tracking(mode, f, name, t, ref.sample(t)[0], x))
+                out.append(Tracking(mode.label, f, name, t, ref.sample(t)[0], x))
     return out
 
 
@@ -123,11 +133,11 @@ def markdown_table(runs: list[Tracking]) -> str:
                        for c in ('nominal', 'mismatched')]
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for mode in MODES:
-        cells = [mode]
+        cells = [mode.label]
         for f in REFERENCES:
             for c in ('nominal', 'mismatched'):
                 r = next(x for x in runs
-                         if (x.mode, x.frequency_hz, x.compensator) == (mode, f, c))
+                         if (x.mode, x.frequency_hz, x.compensator) == (mode.label, f, c))
                 cells.append(f'{r.rms_percent():.4g} / {r.max_percent():.4g}')
         lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines) + '\n'

@@ -6,14 +6,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 
 from piezo_ros.core import names
 from piezo_ros.core.analysis.metrics import Trace
-from piezo_ros.core.bag import BagError, JointStates, bag_files, read_joint_states, unreadable
+from piezo_ros.core.bag import BagError, JointStates, read_joint_states
+from piezo_ros.core.bag.reader import metadata_records
 from piezo_ros.core.model.params import ParameterError, StageParams, joint_params
 from piezo_ros.core.model.replay import replay
-from piezo_ros.core.model.runner import Applied
+from piezo_ros.core.model.runner import Applied, applied_timeline
 from piezo_ros.core.signals.waveforms import Waveform
 
 TAIL_S = 0.2  # time recorded after the last cycle, for the stage to settle
@@ -50,24 +50,19 @@ def provenance(bag: str | Path) -> dict[str, dict]:
         BagError: If a file cannot be read (a killed recording: recover it first).
     """
     out: dict[str, dict] = {}
-    for path in bag_files(bag):
-        try:
-            with open(path, 'rb') as stream:
-                for record in make_reader(stream, validate_crcs=True).iter_metadata():
-                    if record.name.startswith('parameters:'):
-                        out[record.name.split(':', 1)[1]] = {
-                            k: json.loads(v) for k, v in record.metadata.items()}
-        except Exception as exc:  # a killed recording's last file has no summary
-            raise unreadable(path, exc) from exc
-        if out:
+    first = None  # the first file that has them holds them all
+    for index, name, values in metadata_records(bag):
+        if first is not None and index > first:
             break
+        if name.startswith('parameters:'):
+            first = index
+            out[name.split(':', 1)[1]] = {k: json.loads(v) for k, v in values.items()}
     return out
 
 
 def timeline(applied: JointStates) -> list[Applied]:
     """The stage's input timeline from its applied_commands (position marks a rest)."""
-    return [Applied(int(t), u, rest=not np.isnan(x[0])) for t, u, x in
-            zip(applied.stamps_ns.tolist(), applied.effort, applied.position)]
+    return applied_timeline(applied.stamps_ns, applied.effort, applied.position)
 
 
 def load_experiments(bag: str | Path) -> list[Experiment]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import re
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -154,6 +155,24 @@ class JointStates:
     lost: int = 0
 
 
+def metadata_records(bag: str | Path) -> Iterator[tuple[int, str, dict[str, str]]]:
+    """Each MCAP metadata record of a bag: (index of its file, name, key-value pairs), in
+    split order.
+
+    Raises:
+        BagError: If a file cannot be read (a killed recording's last file has no summary:
+            recover it first).
+    """
+    for index, path in enumerate(bag_files(bag)):
+        try:
+            with open(path, 'rb') as stream:
+                records = [(r.name, dict(r.metadata)) for r in make_reader(
+                    stream, validate_crcs=True).iter_metadata()]
+        except Exception as exc:  # McapError, a cut file, a damaged record ...
+            raise unreadable(path, exc) from exc
+        yield from ((index, name, values) for name, values in records)
+
+
 def recorder_losses(bag: str | Path) -> dict[str, int]:
     """Per topic, the messages piezo_recorder counted as sent by their publisher and never
     received (its `piezo_recorder_losses` metadata record, written on close); {} for a bag
@@ -163,14 +182,9 @@ def recorder_losses(bag: str | Path) -> dict[str, int]:
         BagError: If a file cannot be read.
     """
     losses: dict[str, int] = {}
-    for path in bag_files(bag):
-        try:
-            with open(path, 'rb') as stream:
-                for record in make_reader(stream).iter_metadata():
-                    if record.name == names.LOSSES_RECORD:
-                        losses.update(json.loads(record.metadata[names.LOSSES_KEY]))
-        except Exception as exc:  # McapError, a cut file, a damaged record ...
-            raise unreadable(path, exc) from exc
+    for _, name, values in metadata_records(bag):
+        if name == names.LOSSES_RECORD:
+            losses.update(json.loads(values[names.LOSSES_KEY]))
     return losses
 
 

@@ -15,16 +15,14 @@ from piezo_ros.core import names
 from piezo_ros.core.bag import BagError, JointStates, read_joint_states
 from piezo_ros.core.identify.fit import Record
 from piezo_ros.core.identify.simulate import Events, Sampled
-from piezo_ros.core.model.params import STROKE_MAX_M
+from piezo_ros.core.model.params import DRIVE_VOLTS_MAX, STROKE_MAX_M
+from piezo_ros.core.model.runner import rest_marks
 
 COLUMNS = ('time_s', 'voltage_v', 'displacement_m')
 UNITS = {'time': {'s': 1.0, 'ms': 1e-3, 'us': 1e-6},
          'voltage': {'V': 1.0, 'mV': 1e-3, 'kV': 1e3},
          'displacement': {'m': 1.0, 'mm': 1e-3, 'um': 1e-6, 'nm': 1e-9}}
 MIN_SAMPLES = 100
-# finite but absurd samples (1e308 V) overflow the fit's sums: a piezo drive and its stroke
-# live far inside these (the stage refuses position targets beyond 1 m too)
-VOLTS_MAX = 1e6
 GRID_TOLERANCE = 0.1  # of a sample period: how far a sample time may sit off its grid
 
 
@@ -63,17 +61,25 @@ def check_grid(where: str, t: np.ndarray, gaps: bool = True) -> tuple[float, np.
     return float(period), index
 
 
+def check_range(where: str, values: np.ndarray, limit: float, what: str, unit: str) -> None:
+    """Refuse samples beyond +-limit, naming the first.
+
+    Raises:
+        InputError: If a sample is beyond (a unit's error: mV read as V, um as m).
+    """
+    beyond = np.flatnonzero(np.abs(values) > limit)
+    if beyond.size:
+        i = int(beyond[0])
+        raise InputError(f'{where}: a {what} of {values[i]:g} {unit} at sample {i}, beyond '
+                         f'{limit:g} {unit} ({beyond.size} such samples); is its unit right?')
+
+
 def _check_signal(where: str, u: np.ndarray, x: np.ndarray) -> None:
     if u.size < MIN_SAMPLES:
         raise InputError(f'{where}: {u.size} samples, too few to fit (at least {MIN_SAMPLES})')
-    for values, limit, what, unit in ((u, VOLTS_MAX, 'voltage', 'V'),
-                                      (x, STROKE_MAX_M, 'displacement', 'm')):
-        beyond = np.flatnonzero(np.abs(values) > limit)
-        if beyond.size:
-            i = int(beyond[0])
-            raise InputError(f'{where}: a {what} of {values[i]:g} {unit} at sample {i}, '
-                             f'beyond {limit:g} {unit} ({beyond.size} such samples); '
-                             'is its unit right?')
+    # finite but absurd samples (1e308 V) overflow the fit's sums
+    check_range(where, u, DRIVE_VOLTS_MAX, 'voltage', 'V')
+    check_range(where, x, STROKE_MAX_M, 'displacement', 'm')
     if np.ptp(u) == 0.0:
         raise InputError(f'{where}: the voltage is constant ({u[0]:g} V): no excitation')
     if np.ptp(x) == 0.0:
@@ -198,7 +204,7 @@ def _events(path: Path, states: JointStates, warn) -> tuple[np.ndarray, np.ndarr
         warn(f'{path}: {exc}; taking the voltage from joint_states effort, as applied half '
              'a sample before each sample (commands then act up to half a sample off)')
         return None
-    rest = ~np.isnan(applied.position[:, 0])
+    rest = rest_marks(applied.position)
     first = states.stamps_ns[0]
     before = np.flatnonzero(rest & (applied.stamps_ns <= first))
     later = np.flatnonzero(rest & (applied.stamps_ns > first))

@@ -11,6 +11,9 @@ RATE_HZ_MIN = 1.0
 RATE_HZ_MAX = 20000.0
 VOLTAGE_MIN_V, VOLTAGE_MAX_V = -30.0, 150.0  # the amplifier's range, unless set
 STROKE_MAX_M = 1.0  # no piezo stage moves further: a position beyond is refused, not clamped
+# no drive signal comes near this: a voltage beyond (1e308 V, which overflows sums and
+# products) is an error of units, refused, not clamped
+DRIVE_VOLTS_MAX = 1e6
 
 
 class ParameterError(ValueError):

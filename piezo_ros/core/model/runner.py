@@ -48,6 +48,22 @@ class Applied:
     rest: bool = False
 
 
+def rest_marks(position: np.ndarray) -> np.ndarray:
+    """Which applied_commands samples (rows of position, samples x joints) mark a return to
+    rest: the stage sends a command with no positions (read back as NaN) and a return to
+    rest with the state it set, zero."""
+    return ~np.isnan(position[:, 0])
+
+
+def applied_timeline(stamps_ns: np.ndarray, effort: np.ndarray,
+                     position: np.ndarray) -> list[Applied]:
+    """The exact input timeline from applied_commands as read back (stamps [ns], effort
+    [V] and position per sample)."""
+    rest = rest_marks(position)
+    return [Applied(int(t), u, rest=bool(r))
+            for t, u, r in zip(np.asarray(stamps_ns).tolist(), effort, rest)]
+
+
 class StageRunner:
     """Advances a stage on a grid of period_ns from an origin, in integer nanoseconds.
 

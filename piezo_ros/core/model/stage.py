@@ -256,8 +256,9 @@ class PiezoStage:
             self._plain_output = self._creep_model is None and not offset.any()
             self._kernels = (_kernels() if len(joints) >= COMPILED_FROM and bouc_wen_model
                              else None)
-            # a sum of voltages that cannot overflow, nor leave the normal range above 2e-37 V
-            self._scaled = np.full(len(joints), 2.0 ** -900)
+            # weights of a sum of the voltages that is finite exactly when each is: it cannot
+            # overflow, nor leave the normal range above 2e-37 V
+            self._finiteness_probe = np.full(len(joints), 2.0 ** -900)
         self._dt = self._dt if dt is None else _check_dt(dt)
         self._by: tuple[float, Zoh | None] = (math.nan, None)  # advance_by's last
         self._zoh = self._zohs.at(self._dt)
@@ -280,7 +281,7 @@ class PiezoStage:
         if u.shape != self.u.shape:  # one for all (np.full: cheaper than broadcast_to)
             u = np.full(self.u.shape, u[0]) if u.shape == (1,) else \
                 np.broadcast_to(u, self.u.shape).copy()
-        if not math.isfinite(np.dot(u, self._scaled)):  # cheaper than isfinite().all()
+        if not math.isfinite(np.dot(u, self._finiteness_probe)):  # cheaper than isfinite().all()
             bad = np.flatnonzero(~np.isfinite(u))
             raise ParameterError(f'voltages must be finite: {u[bad[0]]} at index {bad[0]} '
                                  f'({bad.size} such)')

@@ -14,13 +14,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from piezo_ros.core.model.params import ParameterError
+from piezo_ros.core.model.params import DRIVE_VOLTS_MAX, ParameterError
 
 SHAPES = ('triangle', 'sine', 'square', 'sawtooth', 'chirp', 'steps')
 # finite but absurd values overflow the sums and products of the shapes (1e308 V gives inf,
 # a 1e308 Hz chirp NaN, a 5e-324 s dwell an index past any array): a drive signal lives
-# far inside these
-VOLTS_MAX = 1e6
+# far inside these and DRIVE_VOLTS_MAX
 FREQUENCY_HZ_MAX = 1e6
 DURATION_S = (1e-6, 1e9)
 CYCLES_MAX = 10**9
@@ -77,11 +76,11 @@ class Waveform:
                 raise ParameterError(f'{name} must be in [{DURATION_S[0]:g}, '
                                      f'{DURATION_S[1]:g}] s, got {getattr(self, name)}')
         for name in ('amplitude', 'offset'):
-            if abs(getattr(self, name)) > VOLTS_MAX:
-                raise ParameterError(f'{name} must be within +-{VOLTS_MAX:g} V, got '
+            if abs(getattr(self, name)) > DRIVE_VOLTS_MAX:
+                raise ParameterError(f'{name} must be within +-{DRIVE_VOLTS_MAX:g} V, got '
                                      f'{getattr(self, name)}')
-        if any(abs(v) > VOLTS_MAX for v in self.levels):
-            raise ParameterError(f'levels must be within +-{VOLTS_MAX:g} V')
+        if any(abs(v) > DRIVE_VOLTS_MAX for v in self.levels):
+            raise ParameterError(f'levels must be within +-{DRIVE_VOLTS_MAX:g} V')
         if self.cycles > CYCLES_MAX:
             raise ParameterError(f'cycles must be <= {CYCLES_MAX}, got {self.cycles}')
         if abs(self.phase) > 1e9:
