@@ -114,8 +114,7 @@ def through_nodes(host: str, frequency_hz: float, compensator: StageParams) -> d
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
-        for p in procs:
-            stop(p)
+        stop(*procs)
     states = [(stamp, arrays[0][0], source) for (stamp, _names, arrays), source in (
         (decode_joint_state(data), source) for data, source in received)]
     first = next(i for i, s in enumerate(states) if s[0] >= t0)

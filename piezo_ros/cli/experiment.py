@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -19,7 +18,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
-from piezo_ros.cli.processes import Terminated, child_env, raise_on_termination
+from piezo_ros.cli.processes import Terminated, child_env, raise_on_termination, stop
 from piezo_ros.core import names
 from piezo_ros.core.analysis.experiment import TAIL_S
 from piezo_ros.core.model.params import (VOLTAGE_MAX_V, VOLTAGE_MIN_V, ParameterError,
@@ -198,15 +197,7 @@ class ExperimentRun:
             raise ExperimentError(f'could not {what}: {response.message}')
 
     def _stop_all(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop(*self.procs.values(), timeout_s=10.0)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -41,14 +41,18 @@ def start(module: str, *params: str) -> subprocess.Popen:
                             env=child_env())
 
 
-def stop(proc: subprocess.Popen) -> None:
-    """SIGINT, then SIGKILL after 15 s."""
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+def stop(*procs: subprocess.Popen, timeout_s: float = 15.0) -> None:
+    """SIGINT to every process still running, then SIGKILL to each that has not ended
+    timeout_s later (all asked first: they stop side by side, not one after another)."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in procs:
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 def cpu_seconds(pid: int) -> float:
