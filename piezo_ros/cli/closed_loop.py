@@ -1,6 +1,11 @@
 """`python -m piezo_ros.cli.closed_loop --out DIR`: the closed-loop experiments, offline and,
 with --through-nodes, through the stage's servo and piezo_controller as processes at 1 kHz;
-a table of tracking errors and figures."""
+a table of tracking errors and figures.
+
+A user runs it to see what each compensator and loop gives before building their own: with
+--twin on their identified stage (a `piezo_identify` file) against the paper's model, the
+table `make demo` shows for the shared real stage; `make demo` and `make bench` run it too.
+"""
 from __future__ import annotations
 
 import argparse

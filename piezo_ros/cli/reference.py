@@ -1,10 +1,11 @@
 """`python -m piezo_ros.cli.reference FREQUENCY_HZ SECONDS`: the closed-loop reference on
-`position` at 1 kHz from a process of its own, for `closed_loop.through_nodes`.
+`position` at 1 kHz from a process of its own, a part of `closed_loop --through-nodes` (not
+run alone).
 
-Sent by a timer of the process that also takes the 2 kHz of feedback and commands it
-measures, 13-15 % of the samples came over 1.5 ms late (up to 5 ms; from a thread of it,
-up to 51 ms), and the tracking error counted the reference's lateness as the loop's. Here
-a loop sleeps to each deadline on the system clock (ROS time), as the bench's floor does.
+A process of its own so that the process measuring the loop cannot make it late: sent by
+that process's timer, a share of the samples came late and the tracking error counted the
+reference's lateness as the loop's (docs/benchmarks.md, closed loop). Here a loop sleeps to
+each deadline on the system clock (ROS time), as the bench's floor does.
 """
 from __future__ import annotations
 
