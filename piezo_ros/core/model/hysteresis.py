@@ -11,6 +11,7 @@ operators, exact for any increment by their definition.
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Protocol
@@ -23,14 +24,6 @@ from piezo_ros.core.model.trace import joint_major
 SERIES_BELOW = 1e-5  # |c w| under which the series are exact to round-off (and denormal-safe)
 
 
-def _relaxation(c: float, w: float) -> float:
-    """Return (1 - exp(-c w)) / c, and its limit w at c = 0."""
-    x = c * w
-    if abs(x) < SERIES_BELOW:
-        return w * (1.0 - x / 2.0 + x * x / 6.0)
-    return -math.expm1(-x) / c
-
-
 def crossing(c: float, q: float) -> float:
     """Voltage travel log(1 + c q) / c at which z reaches zero from -q alpha d (q at c = 0)."""
     if c == 0.0:  # also for q = inf (an absurd z), where c q is NaN
@@ -39,6 +32,34 @@ def crossing(c: float, q: float) -> float:
     if abs(x) < SERIES_BELOW:
         return q * (1.0 - x / 2.0 + x * x / 3.0)
     return math.log1p(x) / c
+
+
+def hysteresis_step(alpha_d: float, c_towards: float, c_away: float, z: float,
+                    du: float) -> float:
+    """Eq 12 in closed form on floats, one joint: z after the voltage changes by du along a
+    monotone path. The one float form of the law (arrays: `BoucWen`, compiled:
+    `kernels.bouc_wen_step`, each held to it by tests within a few ulp).
+
+    y = s z relaxes towards alpha d / c at the rate c, c_towards = beta - gamma while z
+    moves towards zero and c_away = beta + gamma away from it: y - (alpha d / c - y)
+    expm1(-c w) over the travel w, its series where c w is tiny (c = 0 included). An
+    increment in which z crosses zero goes on from z = 0 at the other rate.
+    """
+    if not (du > 0.0 or du < 0.0):  # held (or NaN): z stays
+        return z
+    s, w = math.copysign(1.0, du), abs(du)
+    y = s * z
+    if y < 0.0:
+        x = c_towards * w
+        y_new = (y - (alpha_d / c_towards - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
+                 else y * math.exp(-x) + alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0))
+        if not y_new > 0.0:
+            return s * y_new
+        w -= crossing(c_towards, -y / alpha_d)
+        y = 0.0
+    x = c_away * w
+    return s * (y - (alpha_d / c_away - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
+                else y * math.exp(-x) + alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0))
 
 
 def hysteresis_update(z: float, du: float, alpha_d: float, beta: float, gamma: float) -> float:
@@ -52,24 +73,9 @@ def hysteresis_update(z: float, du: float, alpha_d: float, beta: float, gamma: f
         gamma: Bouc-Wen gamma [1/V].
 
     Returns:
-        The exact hysteresis term after the increment [m].
+        The exact hysteresis term after the increment [m] (`hysteresis_step`).
     """
-    if du > 0.0:
-        s, w = 1.0, du
-    elif du < 0.0:
-        s, w = -1.0, -du
-    else:
-        return z
-    y = s * z
-    if y < 0.0:
-        c = beta - gamma
-        w_cross = crossing(c, -y / alpha_d) if alpha_d > 0.0 else math.inf
-        if w < w_cross:
-            return s * (y * math.exp(-c * w) + alpha_d * _relaxation(c, w))
-        w -= w_cross
-        y = 0.0
-    c = beta + gamma
-    return s * (y * math.exp(-c * w) + alpha_d * _relaxation(c, w))
+    return hysteresis_step(alpha_d, beta - gamma, beta + gamma, z, du)
 
 
 class Hysteresis(Protocol):
@@ -98,8 +104,8 @@ class BoucWen:
     Per increment, y = s z relaxes towards y_inf = alpha d / c:
     y + (y_inf - y) (1 - exp(-c w)), one expm1 per joint, exact to round-off and exactly
     y where w = 0. The rare increment in which z crosses zero is redone in two parts.
-    Joints with a decay rate of 0 (beta = |gamma|) take the series forms of
-    `hysteresis_update` instead.
+    Joints with a decay rate of 0 (beta = |gamma|) take `hysteresis_step` joint by joint
+    instead, as does `update_one`, the first joint on floats.
 
     Attributes:
         alpha_d: alpha d of each joint [m/V].
@@ -121,10 +127,9 @@ class BoucWen:
                           and np.isfinite(self.y_away).all())
         self._minus_c_away, self._minus_c_towards = -self.c_away, -self.c_towards
         self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: cheaper than of 1.0
-        self._beta, self._gamma = beta, gamma
-        self._one = (float(self.alpha_d.flat[0]), float(beta.flat[0]), float(gamma.flat[0]))
-        self._one_fast = tuple(float(a.flat[0]) for a in (
-            self.c_towards, self.c_away, self.y_towards, self.y_away))
+        # update_one(z, du): the first joint's law on floats (a partial: cheaper than a method)
+        self.update_one = functools.partial(hysteresis_step, *(float(a.flat[0]) for a in (
+            self.alpha_d, self.c_towards, self.c_away)))
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.alpha_d.shape)
@@ -139,24 +144,6 @@ class BoucWen:
         if self._fast:
             return self._update_fast(state, du)
         return self._update_series(state, du)
-
-    def update_one(self, z: float, du: float) -> float:
-        """`update` of the first joint on floats, in the same arithmetic as the arrays."""
-        if not self._fast:
-            return hysteresis_update(z, du, *self._one)
-        if not (du > 0.0 or du < 0.0):  # held (or NaN): z stays, as in hysteresis_update
-            return z
-        s, w = math.copysign(1.0, du), abs(du)
-        c_towards, c_away, y_inf_towards, y_inf_away = self._one_fast
-        y = s * z
-        if y < 0.0:
-            y_new = y - (y_inf_towards - y) * math.expm1(-c_towards * w)
-            if y_new > 0.0:
-                w_cross = math.log1p(-y / y_inf_towards) / c_towards
-                y_new = -y_inf_away * math.expm1(-c_away * (w - w_cross))
-        else:
-            y_new = y - (y_inf_away - y) * math.expm1(-c_away * w)
-        return s * y_new
 
     def _update_fast(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
         s = np.copysign(self._ones, du)  # w = 0 leaves y = s z, and s * y = z, exactly
@@ -190,15 +177,15 @@ class BoucWen:
         return y_new
 
     def _update_series(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
-        """The scalar closed form, joint by joint: exact for any decay rates, slow."""
+        """The float form, joint by joint: exact for any decay rates, slow."""
         shape = np.broadcast_shapes(z.shape, du.shape)
         z, du = np.broadcast_to(z, shape), np.broadcast_to(du, shape)
-        ad, beta, gamma = (np.broadcast_to(a, shape) for a in (
-            self.alpha_d, self._beta, self._gamma))
+        ad, c_towards, c_away = (np.broadcast_to(a, shape) for a in (
+            self.alpha_d, self.c_towards, self.c_away))
         out = np.empty(shape)
         for i in np.ndindex(shape):
-            out[i] = hysteresis_update(float(z[i]), float(du[i]), float(ad[i]),
-                                       float(beta[i]), float(gamma[i]))
+            out[i] = hysteresis_step(float(ad[i]), float(c_towards[i]), float(c_away[i]),
+                                     float(z[i]), float(du[i]))
         return out
 
     def path(self, u: np.ndarray, u0: np.ndarray, state0: np.ndarray) -> np.ndarray:
