@@ -164,18 +164,33 @@ def _vector(p: StageParams, names: Sequence[str]) -> np.ndarray:
 def seed(records: Sequence[Record], mass: float, fixed: dict[str, float]) -> StageParams:
     """A start for the solver from the data, in three moves.
 
-    1. The linear dynamics of Table 1 scaled to the mass (or as held); y(t) = x(t + b/k)
-       is then the displacement without the slow pole's lag, and the samples within
-       5 b/k after a voltage jump (where x still settles) or b/k before one are left out.
-    2. A linear least squares of eq 12 along the kept samples: with z = d u - y,
-       Delta z = alpha d Delta u - beta |Delta u| z - gamma Delta u |z| is linear in
-       (alpha d, beta, gamma) for a given d, and d is the one-dimensional minimum.
+    1. The linear dynamics of Table 1 scaled to the mass, or as held (`_table_dynamics`),
+       and the samples where x has settled on its quasi-static map (`_settled`).
+    2. A linear least squares of eq 12's increments along them (`_increments_start`).
     3. From that start and from Table 1's shape, a least squares of the quasi-static map
-       y = d u - z(u) + f_ext / k, z in closed form: the better of the two is the seed.
-       (The increments of step 2 are crude across large steps; the closed form is not.)
+       y = d u - z(u) + f_ext / k in the fit's own coordinates with the dynamics held
+       (`_quasi_static`): the better of the two is the seed. (The increments are crude
+       across large steps; the closed form is not.)
     """
-    from scipy.optimize import least_squares, minimize_scalar
+    table = StageParams()
+    b, k = _table_dynamics(mass, fixed)
+    settled = [_settled(r, b / k) for r in records]
+    slope = max(abs(np.polyfit(r.voltage, r.displacement, 1)[0]) for r in records)
+    slope = slope if slope > 0 else table.d
+    starts = [_increments_start(settled, slope),
+              (slope / (1.0 - 0.5 * table.alpha), table.alpha, table.beta, table.gamma)]
+    coords = _Coordinates(mass, {**fixed, 'b': b, 'k': k})
+    best = _quasi_static(coords, settled, starts, fixed.get('f_ext', 0.0))
+    if best is not None:
+        return best
+    values = dict(m=mass, b=b, k=k, d=starts[1][0], alpha=table.alpha, beta=table.beta,
+                  gamma=table.gamma, f_ext=0.0) | fixed
+    values['beta'] = max(values['beta'], abs(values['gamma']))  # a held gamma Table 1's
+    return StageParams(**values)                                 # beta cannot meet
 
+
+def _table_dynamics(mass: float, fixed: dict[str, float]) -> tuple[float, float]:
+    """(b, k): as held, else Table 1's scaled to the mass (or to the one held)."""
     table = StageParams()
     ratio = mass / table.m
     b, k = fixed.get('b', table.b * ratio), fixed.get('k', table.k * ratio)
@@ -183,92 +198,102 @@ def seed(records: Sequence[Record], mass: float, fixed: dict[str, float]) -> Sta
         k = b * table.k / table.b
     elif 'k' in fixed and 'b' not in fixed:
         b = k * table.b / table.k
-    lag = b / k
-    paths, kept = [], []
-    for r in records:
-        t, u = r.time_s, r.voltage
-        paths.append((u, np.interp(t + lag, t, r.displacement)))
-        steps = np.abs(np.diff(u, prepend=u[0]))
-        jumps = t[steps > max(10.0 * float(np.median(steps)), 0.01 * float(np.ptp(u)))]
-        after = np.searchsorted(jumps, t, 'right')
-        since = t - jumps[np.maximum(after - 1, 0)] if jumps.size else np.full(t.size, np.inf)
-        # y looks lag ahead: no jump may lie between t and t + lag either
-        until = (jumps[np.minimum(after, jumps.size - 1)] - t if jumps.size
-                 else np.full(t.size, np.inf))
-        quiet = (((since >= 5.0 * lag) | (after == 0))
-                 & ((until > lag) | (after == jumps.size)))
-        quiet = quiet if quiet.sum() >= 10 else np.ones(t.size, bool)
-        kept.append(np.flatnonzero(quiet)[::max(1, int(quiet.sum()) // 4000)])
+    return b, k
+
+
+@dataclass(frozen=True)
+class _Settled:
+    """A record's voltage, its displacement a lag ahead (y(t) = x(t + b/k): without the
+    slow pole's lag) and the samples where x has settled: not within 5 b/k after a voltage
+    jump, nor b/k before one (at most about 4000 of them)."""
+
+    voltage: np.ndarray
+    ahead: np.ndarray
+    keep: np.ndarray
+
+
+def _settled(r: Record, lag: float) -> _Settled:
+    t, u = r.time_s, r.voltage
+    steps = np.abs(np.diff(u, prepend=u[0]))
+    jumps = t[steps > max(10.0 * float(np.median(steps)), 0.01 * float(np.ptp(u)))]
+    after = np.searchsorted(jumps, t, 'right')
+    since = t - jumps[np.maximum(after - 1, 0)] if jumps.size else np.full(t.size, np.inf)
+    until = (jumps[np.minimum(after, jumps.size - 1)] - t if jumps.size
+             else np.full(t.size, np.inf))
+    quiet = (((since >= 5.0 * lag) | (after == 0))
+             & ((until > lag) | (after == jumps.size)))
+    quiet = quiet if quiet.sum() >= 10 else np.ones(t.size, bool)
+    return _Settled(u, np.interp(t + lag, t, r.displacement),
+                    np.flatnonzero(quiet)[::max(1, int(quiet.sum()) // 4000)])
+
+
+def _increments_start(settled: Sequence[_Settled], slope: float
+                      ) -> tuple[float, float, float, float]:
+    """(d, alpha, beta, gamma) from eq 12's increments: with z = d u - y,
+    Delta z = alpha d Delta u - beta |Delta u| z - gamma Delta u |z| is linear in
+    (alpha d, beta, gamma) for a given d, and d is the one-dimensional minimum."""
+    from scipy.optimize import minimize_scalar
 
     def increments(ln_d: float) -> tuple[float, np.ndarray]:
         d = math.exp(ln_d)
         a_rows, rhs = [], []
-        for (u, y), keep in zip(paths, kept):
-            z = d * u[keep] - y[keep]
-            du, zm = np.diff(u[keep]), 0.5 * (z[1:] + z[:-1])
+        for s in settled:
+            z = d * s.voltage[s.keep] - s.ahead[s.keep]
+            du, zm = np.diff(s.voltage[s.keep]), 0.5 * (z[1:] + z[:-1])
             a_rows.append(np.stack([du, -np.abs(du) * zm, -du * np.abs(zm)], 1))
             rhs.append(np.diff(z))
         a, r = np.concatenate(a_rows), np.concatenate(rhs)
         coef, *_ = np.linalg.lstsq(a, r, rcond=None)
         return float(np.sum((a @ coef - r) ** 2)), coef
 
-    slope = max(abs(np.polyfit(r.voltage, r.displacement, 1)[0]) for r in records)
-    slope = slope if slope > 0 else table.d
-    best = minimize_scalar(lambda v: increments(v)[0], bounds=(math.log(slope / 3),
-                                                               math.log(slope * 5)),
-                           method='bounded', options={'xatol': 1e-6})
+    best = minimize_scalar(lambda v: increments(v)[0], method='bounded',
+                           bounds=(math.log(slope / 3), math.log(slope * 5)),
+                           options={'xatol': 1e-6})
     alpha_d, beta, gamma = increments(best.x)[1]
     d = math.exp(best.x)
-    starts = [(d, alpha_d / d, beta, gamma),
-              (slope / (1.0 - 0.5 * table.alpha), table.alpha, table.beta, table.gamma)]
-    names = [n for n in ('d', 'alpha', 'beta', 'gamma') if n not in fixed]
+    return d, alpha_d / d, beta, gamma
 
-    def quasi_static(theta: np.ndarray) -> np.ndarray:
-        v = dict(zip(names, theta))
-        beta_ = fixed.get('beta', math.exp(v.get('beta', 0.0)))
-        ad = fixed.get('alpha', v.get('alpha')) * fixed.get('d', math.exp(v.get('d', 0.0)))
-        gamma_ = fixed.get('gamma', beta_ * math.tanh(v.get('gamma', 0.0)))
-        model = BoucWen([ad], [beta_], [gamma_])
-        d_ = fixed.get('d', math.exp(v.get('d', 0.0)))
-        out = []
-        for (u, y), keep in zip(paths, kept):
-            z = model.path(u.reshape(-1, 1), 0.0, 0.0)[keep, 0]
-            out.append(d_ * u[keep] - z - y[keep])
-        e = np.concatenate(out) * UM
-        return e - (0.0 if 'f_ext' in fixed else np.mean(e))  # the offset, solved for
+
+def _quasi_static(coords: _Coordinates, settled: Sequence[_Settled],
+                  starts: Sequence[tuple[float, float, float, float]],
+                  f_ext: float) -> StageParams | None:
+    """The best of least-squares fits of the quasi-static map from each usable start, in
+    the fit's coordinates (coords holds the dynamics); None if none is usable. A start
+    for the fit, which then converges or refuses: this one need not converge fully."""
+    from scipy.optimize import least_squares
+
+    measured = np.concatenate([s.ahead[s.keep] for s in settled]) * UM
+    far = np.full(measured.size, 1e3)
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        try:
+            p = coords.physical(theta)
+        except (ParameterError, OverflowError):
+            return far
+        model = BoucWen([p.alpha * p.d], [p.beta], [p.gamma])
+        with np.errstate(all='ignore'):
+            x = np.concatenate([(p.d * s.voltage - model.path(
+                s.voltage.reshape(-1, 1), 0.0, 0.0)[:, 0])[s.keep] for s in settled])
+            e = (x + p.f_ext / p.k) * UM - measured
+        return e if np.isfinite(e).all() else far
 
     results = []
-    for d0, alpha0, beta0, gamma0 in starts:
-        if not (d0 > 0 and 0.0 < alpha0 < 10.0 and beta0 > abs(gamma0)):
+    for d, alpha, beta, gamma in starts:
+        try:
+            start = StageParams(m=coords.mass, b=coords.fixed['b'], k=coords.fixed['k'],
+                                d=d, alpha=alpha, beta=beta, gamma=gamma, f_ext=f_ext)
+        except ParameterError:  # not a stage (the increments' start on poor data)
             continue
-        v0 = {'d': math.log(d0), 'alpha': alpha0, 'beta': math.log(beta0),
-              'gamma': math.atanh(gamma0 / beta0)}
-        with np.errstate(all='ignore'):
-            r = least_squares(quasi_static, [v0[n] for n in names], method='lm')
+        if not (0.0 < alpha < 10.0 and beta > 0.0):
+            continue
+        low, high = coords.bounds()
+        r = least_squares(residual, np.clip(coords.theta(start), low, high),
+                          bounds=(low, high), method='trf', x_scale='jac')
         if np.isfinite(r.cost):
             results.append((r.cost, r.x))
-    values = dict(m=mass, b=b, k=k, d=starts[1][0], alpha=table.alpha, beta=table.beta,
-                  gamma=table.gamma, f_ext=fixed.get('f_ext', 0.0))
-    if results:
-        v = dict(zip(names, min(results, key=lambda c: c[0])[1]))
-        values['beta'] = fixed.get('beta', math.exp(v.get('beta', 0.0)))
-        values.update(d=fixed.get('d', math.exp(v.get('d', 0.0))),
-                      alpha=fixed.get('alpha', v.get('alpha')),
-                      gamma=fixed.get('gamma', values['beta'] * math.tanh(v.get('gamma', 0.0))))
-        if 'f_ext' not in fixed:
-            offset = -np.mean(np.concatenate(
-                [(values['d'] * u[keep] - BoucWen(
-                    [values['alpha'] * values['d']], [values['beta']], [values['gamma']]).path(
-                    u.reshape(-1, 1), 0.0, 0.0)[keep, 0] - y[keep])
-                 for (u, y), keep in zip(paths, kept)]))
-            values['f_ext'] = -k * offset
-    values.update({n: fixed[n] for n in fixed if n in values})
-    try:
-        return StageParams(**values)
-    except ParameterError:  # a held value that the start cannot meet: Table 1's shape
-        values.update({n: fixed.get(n, getattr(table, n)) for n in ('alpha', 'beta', 'gamma')})
-        values['beta'] = max(values['beta'], abs(values['gamma']))
-        return StageParams(**values)
+    if not results:
+        return None
+    return coords.physical(min(results, key=lambda c: c[0])[1])
 
 
 def fit(records: Sequence[Record], mass: float = StageParams().m,
