@@ -148,7 +148,7 @@ def test_on_a_real_stage_s_twin_its_own_compensator_tracks_best():
 
 def test_the_demo_gives_the_nodes_a_compensator_they_declare():
     """The closed-loop demo's command line: each argument a declared compensator_* double
-    of the stage and the controller (a field that is a list broke it)."""
+    of the stage and the controller, a number each (never a list field)."""
     from piezo_ros.cli.closed_loop import compensator_arguments
     from piezo_ros.nodes.controller import PARAMETERS as CONTROLLER
     from piezo_ros.nodes.stage import SERVO

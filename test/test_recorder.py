@@ -268,9 +268,9 @@ def test_a_reliable_topic_is_not_thinned_when_the_publisher_outruns_the_recorder
 
 def test_what_a_keep_last_publisher_overwrote_is_counted_and_fails_the_recording(tmp_path):
     """A reliable KEEP_LAST publisher (depth 10, rclpy's usual) as fast as it can: its
-    history overwrites what the recorder has not taken yet, and DDS tells no reader. Before,
-    the recorder wrote the rest and exited 0; now the gaps in the writer's sequence numbers
-    are counted exactly, logged, kept in the bag's metadata, and the exit status is 1."""
+    history overwrites what the recorder has not taken yet, and DDS tells no reader: the
+    gaps in the writer's sequence numbers are counted exactly, logged, kept in the bag's
+    metadata, and the exit status is 1."""
     bag, n = tmp_path / 'overwritten', 40_000
     with graph() as g:
         rec = RecorderProcess(g, bag, qos=QoSProfile(depth=10))

@@ -288,7 +288,7 @@ def test_joint_commands_carry_position_targets_by_name_in_servo_mode():
 def test_a_clock_jump_ahead_is_sat_out_by_the_servo_and_reported():
     """/clock jumping an hour ahead under servo control: the stage answers at once with its
     sample at the new time (the servo sat the jump out, warned and counted), and the loop
-    holds its target from there. Before, it stepped the servo 3.6 million times first."""
+    holds its target from there, without stepping the servo through the hour."""
     from piezo_ros.core.model.runner import SERVO_CATCH_UP_STEPS
 
     hour_ns = 3600 * 1_000_000_000
