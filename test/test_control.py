@@ -343,3 +343,38 @@ def test_the_closed_loop_experiments_write_their_table_and_figures(tmp_path):
     assert runs['feedforward + PID', 1.0, 'mismatched'].rms_percent() <= 0.5
     assert runs['feedforward + PID', 10.0, 'mismatched'].rms_percent() <= 2.0
     assert runs['open loop, linear gain', 1.0, 'nominal'].rms_percent() > 5.0
+
+
+def test_the_pid_s_float_path_is_its_array_path_for_one_joint():
+    """`Pid.update_one` (one joint, floats) against `update` on two identical joints
+    (arrays): only +, -, *, / and comparisons, each correctly rounded in both, so the
+    voltages agree to the bit, through saturation, slew and the derivative filter."""
+    gains = PidGains(kp=3.0e6, ki=2.0e8, kd=40.0, derivative_filter_s=2e-4, slew_v_per_s=4e4)
+    one = Pid(gains, np.array([-30.0]), np.array([150.0]))
+    two = Pid(gains, np.array([-30.0, -30.0]), np.array([150.0, 150.0]))
+    rng = np.random.default_rng(7)
+    x, saturated = 0.0, 0
+    for k in range(3000):
+        target = 60e-6 * math.sin(k * 0.01) + 40e-6 * (k > 1500)  # a jump: saturation
+        dt = 1e-3 * (1.0 + 0.1 * rng.random())
+        u = one.update_one(target, x, dt, 5.0)
+        both = two.update(np.array([target, target]), np.array([x, x]), dt, 5.0)
+        assert both[0] == both[1] == u, k
+        saturated += bool(one.saturated[0])
+        x += 1e-8 * (u - 1e6 * x) * rng.random()
+    assert saturated > 0  # the limits and the slew were met
+
+
+def test_the_inverse_s_float_path_is_its_array_path_within_a_few_ulp():
+    """`InverseHysteresis.solve_one` (floats, math's expm1) against `solve` on two joints
+    (numpy's, which may differ in the last bit): the same voltages within a few ulp of the
+    range along a path with reversals."""
+    p = StageParams()
+    one, two = InverseHysteresis([p]), InverseHysteresis([p, p])
+    targets = 50e-6 * np.abs(np.sin(np.linspace(0.0, 7.0, 2000))) ** 1.3
+    for y in targets:
+        u = one.solve_one(float(y))
+        both = two.solve(np.array([y, y]))
+        assert abs(both[0] - u) <= 8 * np.finfo(float).eps * 150.0, (y, u, both)
+        one.apply_one(u)
+        two.apply(both)
