@@ -57,8 +57,8 @@ def diagnostic_array(t_ns: int, level: int, name: str, message: str, hardware_id
     this level (0 OK, 1 WARN, 2 ERROR) and these values (as str()).
 
     A node publishes it once a second between its ticks: built as a message of twenty
-    KeyValues and converted by rclpy, the stage's took 110-180 us of the executor thread
-    here, a fifth of a 1 kHz period; with these bytes the whole callback takes 0.6 of that.
+    KeyValues and converted by rclpy, it takes a large share of a 1 kHz period from the
+    executor thread; these bytes take about half of that.
     """
     # stamp, an empty header.frame_id, one status, its level (an octet) padded to 4
     head = ENCAPSULATION_LE + struct.pack('<iII4xIB3x', *divmod(int(t_ns), 1_000_000_000), 1, 1,

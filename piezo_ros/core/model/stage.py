@@ -218,7 +218,7 @@ class PiezoStage:
         """x and v as the first two rows of s, the force's room the third, so that a step
         of shared mechanics is one matrix product (a numpy call costs more than the
         arithmetic of 1000 joints)."""
-        self._s = s
+        self._xvf = s
         self.x, self.v = s[0], s[1]
 
     def reset(self) -> None:
@@ -347,7 +347,7 @@ class PiezoStage:
                                     self._k, self._f,
                                     self._table if c is self._zoh else _table(c, self.joints))
             return
-        s, after = self._s, np.empty(self._s.shape)  # after[2]: room for k z, then the next f
+        s, after = self._xvf, np.empty(self._xvf.shape)  # after[2]: room for k z, then the next f
         f = np.multiply(self._kd, self.u, out=s[2])
         f -= np.multiply(self._k, self._hysteresis.output(self.z), out=after[2])
         if self._has_f:
