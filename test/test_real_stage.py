@@ -3,6 +3,7 @@ a sensor offset): each against an independent reference, exact across step lengt
 Prandtl-Ishlinskii inverse, and their identification on synthetic and real recordings."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -304,6 +305,34 @@ def test_the_degenerate_bouc_wen_optimum_is_not_returned(real):
     p = result.params
     assert p.beta >= BETA_V[0] * (1 - 1e-9) and p.d < 1e-5 and p.alpha < 0.99
     assert all('beta' not in note or 'bound' in note for note in result.notes)
+
+
+def test_the_plain_model_s_better_basin_is_found(real):
+    """The plain Bouc-Wen model has (at least) two basins on the real recording, beta near
+    4e-4 and near 6e-3 1/V; the fit returns the lower. The reference: scipy's least_squares
+    of the same residual (all samples after the leading rest, offset removed) started in
+    the other basin converges there, to a larger residual than the fit's."""
+    from scipy.optimize import least_squares
+
+    from piezo_ros.core.identify.simulate import displacement
+
+    found = fit_candidate([real], 'bouc_wen').params
+    moving = int(np.flatnonzero(real.voltage != 0.0)[0]) - 1
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        ln_k, ln_d, alpha, ln_beta, ratio = theta
+        p = found.with_values(k=math.exp(ln_k), d=math.exp(ln_d), alpha=alpha,
+                              beta=math.exp(ln_beta), gamma=math.exp(ln_beta) * ratio,
+                              sensor_offset=0.0)
+        e = (displacement(p, real.excitation) - real.displacement)[moving:]
+        return (e - e.mean()) * 1e6
+
+    other = least_squares(residual, [math.log(6.5e7), math.log(7.9e-7), 0.84, math.log(3.9e-4),
+                                     0.28], method='trf', x_scale='jac')
+    assert other.status > 0 and 2e-4 < math.exp(other.x[3]) < 1e-3  # stayed in its basin
+    assert np.sum(residual(np.array([math.log(found.k), math.log(found.d), found.alpha,
+                                     math.log(found.beta), found.gamma / found.beta])) ** 2
+                  ) < 0.99 * 2.0 * other.cost
 
 
 def test_a_state_of_another_model_is_refused_but_rest_fits_any():

@@ -43,7 +43,11 @@ PARSIMONY = 0.05  # how much better on the held-back part a richer candidate mus
 XTOL = 1e-5  # on theta (logarithms, ratios): a relative 1e-5
 FTOL = 1e-9  # on the mean square residual, relative to the start's
 COARSE_SAMPLES = 2500  # per record, of the global search
-SEARCHES = 2  # local searches from the best points of the start grid
+# (local searches from the start grid's best points, spread over its shapes; distinct
+# optima of those refined on all samples): the plain model's basins are few and cheap to
+# search, and a real stage's recording shows two; the richer models' searches cost more
+SEARCHES = {BOUC_WEN: (5, 2)}
+SEARCHES_OTHERWISE = (2, 1)
 MAX_EVALUATIONS = 3000  # per search
 BETA_V = (1e-4, 1.0)  # search range of beta [1/V]
 GAMMA_RATIO = 0.95  # |gamma / beta| searched up to
@@ -319,9 +323,9 @@ def _coarse(records: Sequence[Record], rows: Sequence[np.ndarray],
 
 def _search(basis: _Model, records: Sequence[Record], rows: Sequence[np.ndarray],
             starts: Sequence[np.ndarray], progress: Callable[[str], None] | None,
-            label: str):
-    """The best converged search over theta from the starts (the grid's best SEARCHES
-    points where there are more), and the evaluations.
+            label: str, searches: int):
+    """The converged searches over theta from the starts (the grid's best `searches`
+    points where there are more), best first, the evaluations and the rows' mask.
 
     Nelder-Mead within the bounds: the inner problem's bounds (a gain held at 0) put kinks
     in the cost, on which difference Jacobians mislead a gradient solver.
@@ -340,11 +344,11 @@ def _search(basis: _Model, records: Sequence[Record], rows: Sequence[np.ndarray]
         value = float(np.dot(error, error)) / chosen.size
         return value if math.isfinite(value) else 1e300
 
-    evaluations, best = 0, None
-    if len(starts) > SEARCHES:  # the grid's best points only
+    evaluations, found = 0, []
+    if len(starts) > searches:  # the grid's best points only
         costs = list(_pool().map(cost, starts))
         evaluations += len(starts)
-        starts = [starts[i] for i in np.argsort(costs)[:SEARCHES]]
+        starts = _spread_starts(starts, costs, searches)
     bounds = list(zip(*basis.bounds))
     for n, start in enumerate(starts):
         floor = cost(start)
@@ -356,12 +360,38 @@ def _search(basis: _Model, records: Sequence[Record], rows: Sequence[np.ndarray]
         if progress:
             progress(f'{basis.name}: {label} {n + 1} of {len(starts)}: RMS residual '
                      f'{1e3 * math.sqrt(result.fun):.4g} nm, {result.nfev} evaluations')
-        if result.success and (best is None or result.fun < best.fun):
-            best = result
-    if best is None:
+        if result.success:
+            found.append(result)
+    if not found:
         raise FitError(f'{basis.name}: no search converged within {MAX_EVALUATIONS} '
                        'evaluations')
-    return best, evaluations, mask
+    return sorted(found, key=lambda r: r.fun), evaluations, mask
+
+
+def _spread_starts(starts: Sequence[np.ndarray], costs: Sequence[float],
+                   count: int) -> list[np.ndarray]:
+    """count of the starts to search from: the best of each value of the first coordinate
+    (the grid's shape parameter: each decade of beta may hold a basin of its own), then
+    the best of the rest."""
+    order = [int(i) for i in np.argsort(costs)]
+    chosen, seen = [], set()
+    for i in order:
+        if float(starts[i][0]) not in seen:
+            seen.add(float(starts[i][0]))
+            chosen.append(i)
+    chosen = chosen[:count]
+    chosen += [i for i in order if i not in chosen][:count - len(chosen)]
+    return [starts[i] for i in chosen]
+
+
+def _distinct(results: Sequence, count: int) -> list[np.ndarray]:
+    """The best `count` optima of results (sorted best first), one per basin: two whose
+    costs agree to 1e-4 are taken for the same."""
+    kept: list = []
+    for r in results:
+        if all(abs(r.fun - k.fun) > 1e-4 * k.fun for k in kept):
+            kept.append(r)
+    return [r.x for r in kept[:count]]
 
 
 def fit_candidate(records: Sequence[Record], model: str, mass: float = StageParams().m,
@@ -384,14 +414,18 @@ def fit_candidate(records: Sequence[Record], model: str, mass: float = StagePara
     basis = _Model(model, _Problem.of(records, mass), elements)
     starts = basis.starts() if start is None else [start]
     evaluations = 0
+    searches, refined = SEARCHES.get(model, SEARCHES_OTHERWISE)
     every = max(1, max(r.displacement.size for r in records) // COARSE_SAMPLES)
     if every > 1 and start is None:
         coarse, coarse_rows = _coarse(records, rows, every)
-        first, evaluations, _ = _search(_Model(model, _Problem.of(coarse, mass), elements),
+        found, evaluations, _ = _search(_Model(model, _Problem.of(coarse, mass), elements),
                                         coarse, coarse_rows, starts, progress,
-                                        f'start (every {every}th sample)')
-        starts = [first.x]
-    best, more, mask = _search(basis, records, rows, starts, progress, 'all samples, start')
+                                        f'start (every {every}th sample)', searches)
+        # the coarse samples can rank two near optima the other way round: each refined
+        starts = _distinct(found, refined)
+    found, more, mask = _search(basis, records, rows, starts, progress, 'all samples, start',
+                                searches)
+    best = found[0]
     evaluations += more
     coef, error = basis.solve(best.x, mask)
     try:
