@@ -12,6 +12,7 @@ from piezo_ros.core import (BoucWen, ParameterError, PiezoStage, StageParams,
                             hysteresis_update, joint_params, replay, simulate)
 from piezo_ros.core.model.commands import CommandFilter, Verdict
 from piezo_ros.core.model.discretize import zoh
+from piezo_ros.core.model.hysteresis import COMPILED_FROM
 from piezo_ros.core.model.runner import StageRunner
 
 JOINTS = (StageParams(alpha=0.36), StageParams(alpha=0.38, k=2.5e5, b=3000.0),
@@ -157,31 +158,29 @@ def test_vector_hysteresis_equals_the_scalar_update(beta, gamma):
 @pytest.mark.parametrize('case', ['all away', 'all towards', 'all cross', 'some cross',
                                   'mixed', 'held'])
 def test_vector_hysteresis_on_one_branch_for_all_joints(case):
-    """An update with every joint on one branch skips the choice per joint (and the
-    crossing check when none moves towards zero): each case against the scalar update, and
-    each joint alone on floats."""
-    p = [StageParams(alpha=a, gamma=g) for a, g in zip(np.linspace(0.3, 0.4, 50),
-                                                       np.linspace(-0.03, 0.03, 50))]
+    """An update of many joints (one compiled loop) on every branch and across zero: each
+    case against the float form joint by joint, and against each joint alone."""
+    n = COMPILED_FROM + 6
+    p = [StageParams(alpha=a, gamma=g) for a, g in zip(np.linspace(0.3, 0.4, n),
+                                                       np.linspace(-0.03, 0.03, n))]
     ad = np.array([q.alpha * q.d for q in p])
     model = BoucWen(ad, [q.beta for q in p], [q.gamma for q in p])
     rng = np.random.default_rng(5)
-    z = rng.uniform(0.5e-6, 4e-6, 50) * rng.choice([-1.0, 1.0], 50)
-    w = rng.uniform(0.5, 2.0, 50)
+    z = rng.uniform(0.5e-6, 4e-6, n) * rng.choice([-1.0, 1.0], n)
+    w = rng.uniform(0.5, 2.0, n)
     du = {'all away': w * np.sign(z), 'all towards': -w * np.sign(z),
           'all cross': -400.0 * w * np.sign(z), 'mixed': w,
-          'some cross': -np.where(np.arange(50) % 3, 1.0, 400.0) * w * np.sign(z),
-          'held': np.zeros(50)}[case]
-    want = [hysteresis_update(z[j], du[j], ad[j], p[j].beta, p[j].gamma) for j in range(50)]
+          'some cross': -np.where(np.arange(n) % 3, 1.0, 400.0) * w * np.sign(z),
+          'held': np.zeros(n)}[case]
+    want = [hysteresis_update(z[j], du[j], ad[j], p[j].beta, p[j].gamma) for j in range(n)]
     crossed = np.sign(want) != np.sign(z)
     assert crossed.all() if case == 'all cross' else crossed.any() == (case == 'some cross')
     got = model.update(z, du)
-    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-24)
+    for j in range(n):  # the compiled loop (its own expm1) against math's, a few ulp apart
+        assert_round_off(want[j], got[j], ulps=8, scale=abs(z[j]) + abs(got[j]))
     alone = [BoucWen(ad[j:j + 1], [p[j].beta], [p[j].gamma]).update_one(z[j], du[j])
-             for j in range(50)]
-    # one joint on floats (math.expm1) against the arrays (numpy's SIMD expm1): the same
-    # closed form, a few ulp apart at most
-    for j in range(50):
-        assert_round_off(alone[j], got[j], ulps=4, scale=abs(z[j]) + abs(got[j]))
+             for j in range(n)]
+    assert alone == want  # one joint and the scalar update: the same float form
 
 
 def test_a_joint_s_path_does_not_depend_on_the_joints_beside_it():
@@ -270,7 +269,6 @@ def test_a_stage_of_many_joints_steps_as_each_joint_alone():
     """From COMPILED_FROM joints on, apply and advance run in compiled loops: each joint's
     states over new voltages, held steps and partial steps are its one-joint stage's (the
     closed forms on floats) to round-off, with mechanics, hysteresis and f_ext per joint."""
-    from piezo_ros.core.model.stage import COMPILED_FROM
     n = COMPILED_FROM + 6
     rng = np.random.default_rng(11)
     params = [StageParams(alpha=float(rng.uniform(0.3, 0.45)), beta=0.03 + 0.02 * (j % 3),

@@ -22,6 +22,9 @@ from piezo_ros.core.model.params import ParameterError
 from piezo_ros.core.model.trace import joint_major
 
 SERIES_BELOW = 1e-5  # |c w| under which the series are exact to round-off (and denormal-safe)
+# joints from which an update is one compiled loop (numba imported then, not at a node's
+# start), below which the float form joint by joint is cheaper than numpy's passes
+COMPILED_FROM = 64
 
 
 def crossing(c: float, q: float) -> float:
@@ -34,16 +37,17 @@ def crossing(c: float, q: float) -> float:
     return math.log1p(x) / c
 
 
-def hysteresis_step(alpha_d: float, c_towards: float, c_away: float, z: float,
-                    du: float) -> float:
+def hysteresis_step(alpha_d: float, c_towards: float, c_away: float, y_towards: float,
+                    y_away: float, z: float, du: float) -> float:
     """Eq 12 in closed form on floats, one joint: z after the voltage changes by du along a
-    monotone path. The one float form of the law (arrays: `BoucWen`, compiled:
-    `kernels.bouc_wen_step`, each held to it by tests within a few ulp).
+    monotone path. The one float form of the law (compiled: `kernels.bouc_wen_step`, held
+    to it by tests within a few ulp).
 
-    y = s z relaxes towards alpha d / c at the rate c, c_towards = beta - gamma while z
-    moves towards zero and c_away = beta + gamma away from it: y - (alpha d / c - y)
-    expm1(-c w) over the travel w, its series where c w is tiny (c = 0 included). An
-    increment in which z crosses zero goes on from z = 0 at the other rate.
+    y = s z relaxes towards y_inf = alpha d / c at the rate c, c_towards = beta - gamma
+    while z moves towards zero (y_towards its y_inf) and c_away = beta + gamma away from it
+    (y_away): y - (y_inf - y) expm1(-c w) over the travel w, its series where c w is tiny
+    (c = 0 included, where y_inf is not used). An increment in which z crosses zero goes
+    on from z = 0 at the other rate.
     """
     if not (du > 0.0 or du < 0.0):  # held (or NaN): z stays
         return z
@@ -51,14 +55,14 @@ def hysteresis_step(alpha_d: float, c_towards: float, c_away: float, z: float,
     y = s * z
     if y < 0.0:
         x = c_towards * w
-        y_new = (y - (alpha_d / c_towards - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
+        y_new = (y - (y_towards - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
                  else y * math.exp(-x) + alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0))
         if not y_new > 0.0:
             return s * y_new
         w -= crossing(c_towards, -y / alpha_d)
         y = 0.0
     x = c_away * w
-    return s * (y - (alpha_d / c_away - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
+    return s * (y - (y_away - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
                 else y * math.exp(-x) + alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0))
 
 
@@ -75,7 +79,14 @@ def hysteresis_update(z: float, du: float, alpha_d: float, beta: float, gamma: f
     Returns:
         The exact hysteresis term after the increment [m] (`hysteresis_step`).
     """
-    return hysteresis_step(alpha_d, beta - gamma, beta + gamma, z, du)
+    c_towards, c_away = beta - gamma, beta + gamma
+    return hysteresis_step(alpha_d, c_towards, c_away, _ratio(alpha_d, c_towards),
+                           _ratio(alpha_d, c_away), z, du)
+
+
+def _ratio(a: float, c: float) -> float:
+    """a / c, inf at c = 0 (where the series take over)."""
+    return a / c if c else math.inf
 
 
 class Hysteresis(Protocol):
@@ -101,11 +112,9 @@ class Hysteresis(Protocol):
 class BoucWen:
     """Eq 12 in closed form, elementwise over joints (alpha d, beta, gamma per joint).
 
-    Per increment, y = s z relaxes towards y_inf = alpha d / c:
-    y + (y_inf - y) (1 - exp(-c w)), one expm1 per joint, exact to round-off and exactly
-    y where w = 0. The rare increment in which z crosses zero is redone in two parts.
-    Joints with a decay rate of 0 (beta = |gamma|) take `hysteresis_step` joint by joint
-    instead, as does `update_one`, the first joint on floats.
+    Per increment, y = s z relaxes towards y_inf = alpha d / c (`hysteresis_step`): joint
+    by joint on floats below COMPILED_FROM joints (`update_one`: the first joint), in one
+    compiled loop (`kernels.bouc_wen_update`) from there.
 
     Attributes:
         alpha_d: alpha d of each joint [m/V].
@@ -122,14 +131,12 @@ class BoucWen:
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
             self.y_towards = self.alpha_d / self.c_towards
             self.y_away = self.alpha_d / self.c_away
-        self._fast = bool((self.c_towards > 0.0).all() and (self.c_away > 0.0).all()
-                          and np.isfinite(self.y_towards).all()
-                          and np.isfinite(self.y_away).all())
-        self._minus_c_away, self._minus_c_towards = -self.c_away, -self.c_towards
-        self._ones = np.ones(self.alpha_d.shape)  # copysign of an array: cheaper than of 1.0
-        # update_one(z, du): the first joint's law on floats (a partial: cheaper than a method)
-        self.update_one = functools.partial(hysteresis_step, *(float(a.flat[0]) for a in (
-            self.alpha_d, self.c_towards, self.c_away)))
+        # each joint's law on floats, z and du to come (a partial: cheaper than a method);
+        # update_one(z, du) the first joint's
+        self._steps = [functools.partial(hysteresis_step, *law) for law in zip(*(
+            np.ravel(a).tolist() for a in (self.alpha_d, self.c_towards, self.c_away,
+                                           self.y_towards, self.y_away)))]
+        self.update_one = self._steps[0]
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.alpha_d.shape)
@@ -139,54 +146,25 @@ class BoucWen:
 
     def update(self, state: np.ndarray, du: np.ndarray) -> np.ndarray:
         if type(du) is type(state) is np.ndarray and du.shape == state.shape == (1,):
-            return np.array([self.update_one(state.item(), du.item())])  # floats: cheaper
+            return np.array([self.update_one(state.item(), du.item())])
         state, du = np.asarray(state, float), np.asarray(du, float)
-        if self._fast:
-            return self._update_fast(state, du)
-        return self._update_series(state, du)
+        if state.shape == du.shape == self.alpha_d.shape == (len(self._steps),) and \
+                state.size < COMPILED_FROM:  # a joint each, as the stage steps: floats
+            pairs = zip(self._steps, state.tolist(), du.tolist())
+            return np.array([step(z, w) for step, z, w in pairs])
+        shape = np.broadcast_shapes(state.shape, du.shape, self.alpha_d.shape)
+        z, du, *law = (np.ascontiguousarray(np.broadcast_to(a, shape), float).ravel()
+                       for a in (state, du, self.alpha_d, self.c_towards, self.c_away,
+                                 self.y_towards, self.y_away))
+        if z.size >= COMPILED_FROM:  # one compiled call, where floats would loop
+            from piezo_ros.core.model import kernels  # numba: only for so many joints
 
-    def _update_fast(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
-        s = np.copysign(self._ones, du)  # w = 0 leaves y = s z, and s * y = z, exactly
-        y = s * z
-        towards = y < 0.0
-        moving_towards = np.count_nonzero(towards)  # cheaper than any(), and a count
-        if moving_towards in (0, towards.size):  # every joint on one branch: no np.where
-            if moving_towards:
-                decay, y_new = self._minus_c_towards * np.abs(du), self.y_towards - y
-            else:
-                decay, y_new = self._minus_c_away * np.abs(du), self.y_away - y
-        else:
-            # chosen, not c_away plus a difference: that would round a tiny beta - gamma to 0
-            decay = np.where(towards, self._minus_c_towards, self._minus_c_away)
-            decay *= np.abs(du)
-            y_new = np.where(towards, self.y_towards, self.y_away)
-            y_new -= y
-        y_new *= np.expm1(decay, out=decay)
-        np.subtract(y, y_new, out=y_new)
-        if moving_towards:
-            crossed = y_new > 0.0
-            if moving_towards < towards.size:
-                crossed &= towards
-            if np.count_nonzero(crossed):  # on from z = 0 at the other rate, after the travel
-                i = np.flatnonzero(crossed)  # indexing raveled views: cheaper than .flat
-                ct, ca, y_inf_t, y_inf_a, w = (_spread(a, y.shape).ravel()[i] for a in (
-                    self.c_towards, self.c_away, self.y_towards, self.y_away, du))
-                w_cross = np.log1p(-y.ravel()[i] / y_inf_t) / ct
-                np.put(y_new, i, -y_inf_a * np.expm1(-ca * (np.abs(w) - w_cross)))
-        y_new *= s
-        return y_new
-
-    def _update_series(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
-        """The float form, joint by joint: exact for any decay rates, slow."""
-        shape = np.broadcast_shapes(z.shape, du.shape)
-        z, du = np.broadcast_to(z, shape), np.broadcast_to(du, shape)
-        ad, c_towards, c_away = (np.broadcast_to(a, shape) for a in (
-            self.alpha_d, self.c_towards, self.c_away))
-        out = np.empty(shape)
-        for i in np.ndindex(shape):
-            out[i] = hysteresis_step(float(ad[i]), float(c_towards[i]), float(c_away[i]),
-                                     float(z[i]), float(du[i]))
-        return out
+            z = z.copy()
+            kernels.bouc_wen_update(z, du, *law)
+            return z.reshape(shape)
+        out = np.array([hysteresis_step(*values) for values in zip(
+            *(a.tolist() for a in law), z.tolist(), du.tolist())])
+        return out.reshape(shape)
 
     def path(self, u: np.ndarray, u0: np.ndarray, state0: np.ndarray) -> np.ndarray:
         """Sample by sample, joint by joint, in compiled code (`kernels.bouc_wen_path`)."""

@@ -10,14 +10,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from piezo_ros.core.model.discretize import JointZoh, Zoh
-from piezo_ros.core.model.hysteresis import BoucWen, Hysteresis, PrandtlIshlinskii
+from piezo_ros.core.model.hysteresis import (COMPILED_FROM, BoucWen, Hysteresis,
+                                             PrandtlIshlinskii)
 from piezo_ros.core.model.params import PRANDTL_ISHLINSKII, ParameterError, StageParams, finite
 from piezo_ros.core.model.trace import joint_major
 
 Joints = StageParams | Sequence[StageParams]
-# joints from which a stage steps in compiled loops: below, numpy's passes cost less than
-# numba's import at start-up
-COMPILED_FROM = 64
 _TABLE1 = (StageParams(),)  # frozen: one for every stage that takes the defaults
 
 
