@@ -1,6 +1,7 @@
 """Model accuracy and cost against the integrators a user would otherwise pick."""
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -111,17 +112,19 @@ def accuracy() -> None:
 
 def step_cost() -> None:
     n = 200_000
-    stage = PiezoStage(dt=1e-3)
     u = Waveform(amplitude=100.0).sample(np.arange(n) * 1e-3).tolist()
-    start = time.perf_counter()
-    for value in u:
-        stage.step(value)
-    per_step = (time.perf_counter() - start) / n
-    s = np.zeros(3)
-    start = time.perf_counter()
-    for value in u[:20_000]:
-        s = s + 1e-3 * rhs(P, value, 0.0, s)
-    euler = (time.perf_counter() - start) / 20_000
+    per_step = euler = math.inf
+    for _ in range(3):  # the best of three, each side: a slow phase of the host is not theirs
+        stage = PiezoStage(dt=1e-3)
+        start = time.perf_counter()
+        for value in u:
+            stage.step(value)
+        per_step = min(per_step, (time.perf_counter() - start) / n)
+        s = np.zeros(3)
+        start = time.perf_counter()
+        for value in u[:20_000]:
+            s = s + 1e-3 * rhs(P, value, 0.0, s)
+        euler = min(euler, (time.perf_counter() - start) / 20_000)
     long_u = Waveform(amplitude=100.0).sample(np.arange(2_000_000) * 1e-5)  # 20 cycles
     _, t_trace = timed(simulate, long_u, 1e-5)
     rate = long_u.size / t_trace
@@ -132,7 +135,8 @@ def step_cost() -> None:
                   '<= 0.5', _met(per_step / euler <= 0.5)],
                  ['offline trace, 2e6 samples [samples/s]', f'{rate:.3g}', '', '',
                   '>= 1e8', _met(rate >= 1e8)]],
-                'The node\'s step: PiezoStage.step on floats, as the stage node ticks. '
+                'The node\'s step: PiezoStage.step on floats, as the stage node ticks (the '
+                'best of 3 passes of 200 000 steps, and of 20 000 Euler steps). '
                 'Offline: simulate() of 20 cycles of the 100 V triangle at 100 kHz, compiled '
                 '(best of 3 or more runs, the first call\'s compilation or cache load left '
                 'out: see the next table).')
