@@ -46,6 +46,8 @@ def test_bounded_and_finite_for_any_valid_parameters_and_path(p, path, dt):
                      beta=2.2250738585e-313, gamma=2.2250738585e-313), [15.0], 0.0)  # c q = 0 inf
 @example(StageParams(m=1.0, b=0.0, k=1.0, d=9.17686588718921e-05, alpha=1e-09,
                      beta=0.5024023409752528, gamma=-0.5024023409752527), [0.0], -14.0)
+@example(StageParams(m=1.0, b=0.0, k=1.0, d=1e-09, alpha=1.0, beta=5e-324, gamma=0.0),
+         [-40.0, -42.0], -41.5)  # a crossing at a denormal rate: log1p(c q) / c is 2, not 1.5
 @given(valid_params(), st.lists(st.sampled_from([-40.0, 0.0, 15.0, 15.0, 80.0, 150.0]) | st.floats(
     -200.0, 200.0), min_size=1, max_size=200), st.floats(-200.0, 200.0))
 def test_the_trace_s_hysteresis_is_the_scalar_update_step_by_step(p, path, u0):

@@ -2,10 +2,10 @@
 simulator, one joint after another, each sample in sequence.
 
 numba is imported here and nowhere else. The nodes import this module only for a stage of
-COMPILED_FROM joints or more (`stage.PiezoStage`), which steps in `bouc_wen_update` and
-`held_step`; fewer joints tick on floats and numpy, and their start does not pay numba's
-import. The kernels compile once per install and are cached; where numba finds no writable
-place for the cache they compile in each process instead (see `_jit`).
+COMPILED_FROM joints or more (`stage.PiezoStage`, `hysteresis.BoucWen.update`), which step
+in `bouc_wen_update` and `held_step`; fewer joints tick on floats, and their start does not
+pay numba's import. The kernels compile once per install and are cached; where numba finds
+no writable place for the cache they compile in each process instead (see `_jit`).
 
 The laws are the closed forms of `hysteresis` and `discretize`, exact at any step: the
 Bouc-Wen increment is y + (y - y_inf) expm1(-c w) with its zero crossing solved in
@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from piezo_ros.core.model.discretize import zoh as _zoh_python
+from piezo_ros.core.model.hysteresis import crossing as _crossing_python
 
 # expm1(x) as its Taylor polynomial where |x| is small: to x^6 / 6! below 2^-7, to
 # x^10 / 10! below 2^-3 (the first term left out is under 2^-53 of the sum); beyond, libm's
@@ -45,6 +46,7 @@ _compiled = _jit(nogil=True)  # the GIL released: the fit's simulations run in t
 _inline = _jit(inline='always')
 
 zoh = _inline(_zoh_python)
+crossing = _inline(_crossing_python)  # the travel to z = 0, its series where c q is tiny
 
 
 @_inline
@@ -93,9 +95,7 @@ def bouc_wen_step(z: float, du: float, alpha_d: float, c_towards: float, c_away:
         z_new = _relax(z, s, w, alpha_d, c_towards, y_towards)
         if s * z_new <= 0.0:
             return z_new
-        q = -s * z / alpha_d  # the travel to zero at c = 0; log1p(c q) / c otherwise
-        x = c_towards * q
-        w = max(w - (math.log1p(x) / c_towards if x != 0.0 else q), 0.0)
+        w = max(w - crossing(c_towards, -s * z / alpha_d), 0.0)
         z = 0.0
     return _relax(z, s, w, alpha_d, c_away, y_away)
 
