@@ -12,7 +12,7 @@ from reference import assert_round_off, reference_held, reference_hysteresis
 from piezo_ros.core import ParameterError, PiezoStage, StageParams
 from piezo_ros.core.control import (InverseHysteresis, Pid, PidGains, RoundedTriangle,
                                     feedforward, monotonicity)
-from piezo_ros.core.control.servo import SensorModel, Servo
+from piezo_ros.core.control.servo import SensorModel, Servo, TargetRamp
 
 TABLE1 = StageParams()
 MISMATCHED = TABLE1.with_values(alpha=TABLE1.alpha * 1.1, beta=TABLE1.beta * 0.8,
@@ -378,3 +378,39 @@ def test_the_inverse_s_float_path_is_its_array_path_within_a_few_ulp():
         assert abs(both[0] - u) <= 8 * np.finfo(float).eps * 150.0, (y, u, both)
         one.apply_one(u)
         two.apply(both)
+
+
+def test_the_inverse_s_sure_reach_is_within_the_range_the_voltages_give():
+    """`reaches_one` (the servo's shortcut past computing the reachable range): whenever it
+    says a target is surely reached, d u - z(u) at the voltage limits brackets it; and it
+    says so for most targets inside, so that the shortcut is taken."""
+    p = StageParams()
+    inverse = InverseHysteresis([p])
+    rng = np.random.default_rng(11)
+    sure = inside = 0
+    for _ in range(3000):
+        inverse.apply_one(float(np.clip(inverse.u.item() + rng.normal(0.0, 20.0), -30.0,
+                                        150.0)))
+        lo, hi = inverse.output_one(-30.0), inverse.output_one(150.0)
+        y = rng.uniform(lo - 5e-6, hi + 5e-6)
+        if inverse.reaches_one(y, -30.0, 150.0):
+            sure += 1
+            assert lo <= y <= hi
+        inside += lo <= y <= hi
+    assert sure > 0.5 * inside
+
+
+def test_a_one_joint_ramp_is_the_arrays_ramp():
+    """TargetRamp.at on floats for one joint: the arrays' arithmetic, to the bit (integer
+    nanoseconds and one multiply-add)."""
+    one, two = TargetRamp(1), TargetRamp(2)
+    rng = np.random.default_rng(3)
+    t = 0
+    for k in range(200):
+        t += int(rng.integers(1, 2_000_000))
+        value = float(rng.normal(0.0, 1e-5))
+        held = np.array([value, value])
+        one.set(t, np.array([value]), None, held[:1])
+        two.set(t, held, None, held)
+        for ahead in (0, 37_000, 1_500_000, 5_000_000):
+            assert one.at(t + ahead)[0] == two.at(t + ahead)[0]

@@ -76,6 +76,19 @@ class InverseHysteresis:
             return np.array([self.output_one(u.item())])
         return self._d * u - self._model.update(self.z, u - self.u)
 
+    def reaches_one(self, y: float, voltage_min: float, voltage_max: float) -> bool:
+        """Whether d u - z(u) of a one-joint inverse surely takes the value y for a voltage
+        in [voltage_min, voltage_max] from here: by its slope bound from the current voltage
+        (no hysteresis update), with a margin far above round-off; False: not sure."""
+        u = self.u.item()
+        if not voltage_min <= u <= voltage_max:
+            return False
+        d, slope = self._one[0], self._one[4]
+        here = d * u - self.z.item()
+        margin = 1e-9 * slope * (voltage_max - voltage_min)
+        return here - slope * (u - voltage_min) + margin <= y <= \
+            here + slope * (voltage_max - u) - margin
+
     def output_one(self, u: float) -> float:
         """`output` of a one-joint inverse, on floats."""
         return self._one[0] * u - self._model.update_one(self.z.item(), u - self.u.item())
@@ -311,6 +324,10 @@ class InverseModel:
 
     def output_one(self, u: float) -> float:
         return float(self.output(np.array([u]))[0])
+
+    def reaches_one(self, _y: float, _voltage_min: float, _voltage_max: float) -> bool:
+        """Not sure without computing the range (see InverseHysteresis.reaches_one)."""
+        return False
 
     def solve_one(self, y: float) -> float:
         return float(self.solve(np.array([y]))[0])

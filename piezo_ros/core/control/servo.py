@@ -137,12 +137,14 @@ class Servo:
         in the same order, at a fraction of the cost."""
         offset, voltage_min, voltage_max = self._one
         inverse = self.inverse
-        lo = inverse.output_one(voltage_min) + offset
-        hi = inverse.output_one(voltage_max) + offset
         target = self.target.item()
-        reachable = min(max(target, lo), hi)
-        if reachable != target:
-            self.targets_clamped += 1
+        reachable = target
+        if not inverse.reaches_one(target - offset, voltage_min, voltage_max):  # clamped?
+            lo = inverse.output_one(voltage_min) + offset
+            hi = inverse.output_one(voltage_max) + offset
+            reachable = min(max(target, lo), hi)
+            if reachable != target:
+                self.targets_clamped += 1
         ff = min(max(inverse.solve_one(reachable - offset), voltage_min), voltage_max) \
             if self.feedforward else 0.0
         u = self.pid.update_one(reachable, self.reading.item(), dt_s, ff)
@@ -202,6 +204,9 @@ class TargetRamp:
         """The targets at t_ns (None before the first is given)."""
         if self._value is None:
             return None
+        if self._slope.size == 1:  # one joint: the same arithmetic on floats, cheaper
+            ahead = min(t_ns - self._t_ns.item(), self._span_ns.item())
+            return np.array([self._value.item() + self._slope.item() * max(ahead, 0)])
         ahead = np.minimum(t_ns - self._t_ns, self._span_ns)
         return self._value + self._slope * np.maximum(ahead, 0)
 
