@@ -11,6 +11,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import graph
 
 from piezo_ros.core import BoucWen, PiezoStage, StageParams, hysteresis_update, simulate
+from piezo_ros.core.model.params import ParameterError, check_finite_model
 from piezo_ros.core.model.runner import StageRunner
 from piezo_ros.nodes.stage import PiezoStageNode
 
@@ -111,15 +112,58 @@ def test_parameter_requests_are_applied_whole_or_not_at_all_and_keep_the_model_f
         assert {n: stage.get_parameter(n).value for n in changes} == before
         assert stage.runner.stage.params == params_before
         return
-    runner = StageRunner(PiezoStage(stage.runner.stage.params), 1_000_000)
+    assert _stays_finite(stage.runner.stage.params, stage.commands.voltage_min.item(),
+                         stage.commands.voltage_max.item())
+
+
+def _stays_finite(params: StageParams, voltage_min: float, voltage_max: float) -> bool:
+    """The limits' extremes one after another, with an hour's catch-up between: finite?"""
+    runner = StageRunner(PiezoStage(params), 1_000_000)
     runner.start(0)
-    for k, u in enumerate((stage.commands.voltage_max, stage.commands.voltage_min,
-                           stage.commands.voltage_max)):
-        runner.command(k * 7_000_000, u)
+    for k, u in enumerate((voltage_max, voltage_min, voltage_max)):
+        runner.command(k * 7_000_000, np.array([u]))
         runner.advance_to((k + 1) * 7_000_000)
-        runner.advance_to((k + 1) * 7_000_000 + 3600 * 10**9 * (k == 1))  # a long catch-up
+        runner.advance_to((k + 1) * 7_000_000 + 3600 * 10**9 * (k == 1))
     s = runner.stage
-    assert np.all(np.isfinite(np.concatenate([s.x, s.v, s.z])))
+    return bool(np.all(np.isfinite(np.concatenate([s.x, s.v, s.z]))))
+
+
+# a set the coefficients' checks alone let through: m at the smallest normal, b denormal, so
+# a pole of 3e151 rad/s moved a travel of 1e297 m at a speed beyond the doubles
+OSCILLATOR_BEYOND_DOUBLES = dict(m=1.1125369292536007e-308, b=5e-324, k=1e-05, d=1.9,
+                                 alpha=1.1631807942573133e-224, beta=3.584043283242982e+298,
+                                 gamma=0.0, f_ext=5.101513824139033e+292)
+positive = st.one_of(st.floats(1e-310, 1e-290), st.floats(1e-6, 1e6), st.floats(1e290, 1e308),
+                     st.sampled_from([5e-324, 1.1125369292536007e-308]))
+
+
+@settings(max_examples=400, deadline=None)
+@given(m=positive, b=st.one_of(st.just(0.0), positive), k=positive, d=positive,
+       alpha=st.one_of(st.just(0.0), positive), beta=positive, f_ext=st.floats(-1e308, 1e308),
+       limits=st.tuples(st.floats(-1e19, 0.0), st.floats(1e-3, 1e19)))
+@example(**{n: v for n, v in OSCILLATOR_BEYOND_DOUBLES.items() if n != 'gamma'},
+         limits=(774.3925330990089, 1.2549657429984141e+19))
+def test_what_the_finiteness_check_accepts_stays_finite(m, b, k, d, alpha, beta, f_ext,
+                                                        limits):
+    """Every parameter set check_finite_model lets through keeps the state finite at the
+    voltage limits' extremes and over an hour's catch-up."""
+    try:
+        params = StageParams(m=m, b=b, k=k, d=d, alpha=alpha, beta=beta, gamma=0.0,
+                             f_ext=f_ext)
+        check_finite_model((params,), ['piezo'], [limits[0]], [limits[1]], 1e-3)
+    except ParameterError:
+        event('refused')
+        return
+    event('accepted')
+    assert _stays_finite(params, *limits)
+
+
+def test_an_oscillator_beyond_the_doubles_is_refused():
+    params = StageParams(**OSCILLATOR_BEYOND_DOUBLES)
+    assert not _stays_finite(params, 774.3925330990089, 1.2549657429984141e+19)
+    with pytest.raises(ParameterError, match='the largest speed'):
+        check_finite_model((params,), ['piezo'], [774.3925330990089],
+                           [1.2549657429984141e+19], 1e-3)
 
 
 @settings(max_examples=200, deadline=None)

@@ -354,12 +354,20 @@ def check_finite_model(joints: tuple[StageParams, ...], joint_names: list[str],
         checks['k sum(w r) of the stops'] = p.k * p.hysteresis_bound \
             if p.hysteresis == PRANDTL_ISHLINSKII else 0.0
         checks['the sensor offset'] = p.sensor_offset
+        # the state's scale: the equilibria the limits give (z within its reach), doubled
+        # for a transient between two of them, and the speed the fastest pole gives it
+        reach = min(p.hysteresis_bound, p.alpha * p.d * 2.0 * u)
+        travel = 4.0 * (abs(p.d) * u + abs(p.d_quadratic) * u * u + reach + abs(p.f_ext / p.k))
+        speed = travel * (2.0 * s + math.sqrt(w2))
+        checks['the largest travel'], checks['the largest speed'] = travel, speed
         for duration in (1e-9, dt_s, 3600.0):
             try:
                 total = sum(abs(x) for x in zoh(p.m, p.b, p.k, duration))
             except (ValueError, OverflowError):  # math.sqrt(nan), math.exp(huge)
                 total = math.inf
             checks[f'the ZOH coefficients for {duration:g} s'] = total
+            # a step multiplies the state and the force by them
+            checks[f'a step of {duration:g} s'] = total * max(travel, speed, p.k * travel)
         bad = [what for what, value in checks.items() if not math.isfinite(value)]
         if bad:
             raise ParameterError(f'joint {name!r}: {", ".join(bad)} would overflow with '
