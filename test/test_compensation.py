@@ -158,3 +158,46 @@ def test_the_demo_gives_the_nodes_a_compensator_they_declare():
     assert args[0::2] == ['-p'] * len(pairs) and len(pairs) == 8
     assert all(name in names and float(value) == float(value) for name, value in pairs)
     assert ['compensator_alpha', '0.3'] in pairs
+
+
+# the demo's twin of test/data/real_stage_train.csv as piezo_identify gives it: stiff (an
+# 870 Hz resonance, damped 0.18), creeping, a quadratic term and a sensor offset
+REAL_TWIN = StageParams(k=65344327.96277349, d=1.557033686592093e-06, alpha=0.9310847792922556,
+                        beta=0.00010000000001662146, gamma=2.109143740195769e-05,
+                        d_quadratic=1.0413164061019363e-12, sensor_offset=-5.764687007739502e-07,
+                        creep_gains=(2.343508279331367e-08,),
+                        creep_time_constants_s=(0.06665965886721704,))
+
+
+@pytest.mark.parametrize('p, dt_s', [(StageParams(), 1e-3), (StageParams(), 2e-5),
+                                     (REAL_TWIN, 1e-3), (REAL_TWIN, 5e-5),
+                                     (StageParams(b=0.0), 1e-3),  # undamped
+                                     (StageParams(k=1e3), 1e-3),  # overdamped, far poles
+                                     (StageParams(b=2.0 * np.sqrt(2.17 * 3e5)), 1e-3)])
+def test_the_ramp_lead_is_the_held_sawtooth_s_periodic_response(p, dt_s):
+    """ramp_lead against the matrix exponential of the stage augmented with the ramp
+    (scipy): the periodic state after a step of the input w = t, at the step's end."""
+    from scipy.linalg import expm
+    from piezo_ros.core.control.servo import ramp_lead
+    block = np.zeros((4, 4))
+    block[:2, :2] = [[0.0, 1.0], [-p.k / p.m, -p.b / p.m]]
+    block[1, 2], block[2, 3] = p.k / p.m, 1.0
+    e = expm(block * dt_s)
+    periodic = np.linalg.solve(np.eye(2) - e[:2, :2], e[:2, 3])
+    assert ramp_lead(p, dt_s) == pytest.approx(periodic[0] / dt_s, rel=1e-9)
+
+
+@pytest.mark.parametrize('f_hz, bound_percent', [(1.0, 0.05), (10.0, 0.5)])
+def test_ramped_targets_give_the_feedforward_its_inverse_dynamics(f_hz, bound_percent):
+    """The real stage's twin under its own compensator and the PID at 1 kHz, the targets
+    a rounded triangle sent sample by sample and ramped: the feedforward aims where the
+    ramp will be (its lead and the stage's lag) and the PID compares at the instant, so
+    the triangle is tracked within the bound (RMS, % of the span); held, it lags."""
+    from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
+    from piezo_ros.core.analysis.metrics import rms_percent
+
+    def rms(ramp):
+        run = twin_tracking(REAL_TWIN, StageParams(), f_hz,
+                            TwinMode('servo', 'identified', pid=True, ramp=ramp), periods=2)
+        return rms_percent(run.error_m[run.time_s >= 1.0 / f_hz], TWIN_SPAN_M)
+    assert rms(True) <= bound_percent < rms(False)

@@ -225,8 +225,12 @@ def test_a_servo_of_one_joint_steps_as_that_joint_among_two(with_feedforward):
     for k, target in enumerate(targets):
         one.target[:], two.target[:] = target, target
         dt = 1e-3 if k % 7 else 1.3e-3
-        u = one.step(stage.x, dt)
-        assert two.step(np.r_[stage.x, 0.0], dt)[0] == pytest.approx(u[0], rel=1e-9, abs=1e-9)
+        # the targets' velocity on most steps, a fast one aiming the feedforward out of reach
+        velocity = None if k % 3 == 0 else 0.05 * math.sin(k * 0.013)
+        u = one.step(stage.x, dt, None if velocity is None else np.array([velocity]))
+        got = two.step(np.r_[stage.x, 0.0], dt,
+                       None if velocity is None else np.array([velocity, 0.0]))
+        assert got[0] == pytest.approx(u[0], rel=1e-9, abs=1e-9)
         stage.apply(u)
         stage.advance()
     assert one.targets_clamped == two.targets_clamped > 0
@@ -414,3 +418,4 @@ def test_a_one_joint_ramp_is_the_arrays_ramp():
         two.set(t, held, None, held)
         for ahead in (0, 37_000, 1_500_000, 5_000_000):
             assert one.at(t + ahead)[0] == two.at(t + ahead)[0]
+            assert one.velocity(t + ahead)[0] == two.velocity(t + ahead)[0]

@@ -28,7 +28,7 @@ def twin(targets: dict[int, float], steps: int, every: int = 1,
     (1 ms / every), x taken each ms; a target given after the control step of the tick it
     was sent after (it acts from the next servo step). ramp: between targets, the last
     continued along the slope from the one before, for at most their interval, the servo
-    aiming at its value at the end of each step."""
+    given its value and, while it moves, its slope as the velocity."""
     dt = 1e-3 / every
     h_ns = 1_000_000 // every
     stage = PiezoStage(StageParams(), dt)
@@ -40,8 +40,11 @@ def twin(targets: dict[int, float], steps: int, every: int = 1,
         for j in range(1, every + 1):
             stage.advance()
             if ramp and last is not None:
-                ahead = min((k - 1) * 1_000_000 + (j + 1) * h_ns - last_ns, span_ns)
-                servo.target[:] = last + slope * max(ahead, 0)
+                since = (k - 1) * 1_000_000 + j * h_ns - last_ns
+                servo.target[:] = last + slope * max(min(since, span_ns), 0)
+                moving = 0 <= since < span_ns
+                stage.apply(servo.step(stage.x, velocity=np.array([slope * 1e9 * moving])))
+                continue
             stage.apply(servo.step(stage.x))
         x.append(stage.x[0])
         if k in targets:
@@ -132,10 +135,13 @@ def test_a_real_stage_s_twin_with_its_own_compensator_equals_its_offline_twin(tm
     for k in range(1, 131):
         for j in range(1, every + 1):
             twin_stage.advance()
-            ahead = ramp.at(((k - 1) * every + j + 1) * h_ns)
-            if ahead is not None:
-                servo.target[:] = ahead
-            twin_stage.apply(servo.step(twin_stage.position))
+            t_ns = ((k - 1) * every + j) * h_ns
+            now = ramp.at(t_ns)
+            if now is None:
+                twin_stage.apply(servo.step(twin_stage.position))
+                continue
+            servo.target[:] = now
+            twin_stage.apply(servo.step(twin_stage.position, velocity=ramp.velocity(t_ns)))
         x.append(twin_stage.position[0])
         if k in targets:
             ramp.set(k * every * h_ns, np.array([targets[k]]), None, servo.target)

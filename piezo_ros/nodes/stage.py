@@ -91,7 +91,7 @@ SERVO = (
     ('target_prediction', TARGET_PREDICTIONS[0], describe(
         'servo: between targets, hold the last (hold) or continue it along the slope from '
         'the one before, for at most their interval (ramp: a faster servo then follows a '
-        'trajectory sent sample by sample)')),
+        'trajectory sent sample by sample, and the feedforward aims ahead by the slope)')),
 ) + servo_parameters('servo: ')
 OUTPUTS = (names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT, names.HYSTERESIS,
            names.APPLIED_VOLTAGE)

@@ -163,6 +163,8 @@ TWIN_MODES = (TwinMode('open loop, linear gain', None),
               TwinMode('classical compensator + PID', 'classical', pid=True),
               TwinMode('identified compensator', 'identified'),
               TwinMode('identified compensator + PID', 'identified', pid=True),
+              TwinMode('in-device servo at 1 kHz, targets ramped (identified + PID)',
+                       'identified', True, 1, True),
               TwinMode('in-device servo at 20 kHz (identified + PID)', 'identified', True, 20),
               TwinMode('in-device servo at 20 kHz, targets ramped (identified + PID)',
                        'identified', True, 20, True))
@@ -175,7 +177,7 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     the servo's (the inverse of the model's quasi-static output), with PID or without, at
     mode.every servo steps per sample, the targets held or ramped between samples (as
     target_prediction ramp: each sample's target continued along the slope from the one
-    before)."""
+    before, that slope the feedforward's velocity)."""
     ref = RoundedTriangle(TWIN_SPAN_M, frequency_hz, 0.05 / frequency_hz)
     n = int(round(periods / frequency_hz / dt_s))
     t = np.arange(n) * dt_s
@@ -207,10 +209,11 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
         if ramp is not None:
             ramp.set(k * every * h_ns, r[k:k + 1], None, servo.target)
         for j in range(every):
-            ahead = None if ramp is None else ramp.at((k * every + j + 1) * h_ns)
-            if ahead is not None:
-                servo.target[:] = ahead
-            stage.step(servo.step(stage.position))
+            if ramp is None:
+                stage.step(servo.step(stage.position))
+                continue
+            servo.target[:] = ramp.at((k * every + j) * h_ns)
+            stage.step(servo.step(stage.position, velocity=ramp.velocity((k * every + j) * h_ns)))
     return Tracking(mode.label, frequency_hz, 'twin', t, r, x)
 
 

@@ -3,9 +3,10 @@
 At each step it reads the position sensor, turns the target into the quasi-static input
 d u - z it needs, inverts the compensator's hysteresis for the feedforward voltage and adds
 the PID's correction. A target the voltage limits cannot reach is clamped to what the
-limits give (and counted); the PID does not wind up there. The references are position
-targets without known derivatives, so there is no inverse dynamics here: the PID takes up
-the stage's lag.
+limits give (and counted); the PID does not wind up there. Held targets carry no
+derivative, so the PID takes up the stage's lag; targets given with their velocity (a
+ramp's) also get the inverse dynamics a ramp needs: the feedforward aims
+`velocity * (lead + b/k)` ahead of the target (`ramp_lead`).
 """
 from __future__ import annotations
 
@@ -17,7 +18,31 @@ import numpy as np
 
 from piezo_ros.core.control.inverse import inverse_of
 from piezo_ros.core.control.pid import Pid, PidGains
+from piezo_ros.core.model.discretize import zoh
 from piezo_ros.core.model.params import ParameterError, StageParams
+
+
+def ramp_lead(p: StageParams, dt_s: float) -> float:
+    """Where in a step of dt_s a ramp's value must be taken for the voltage held over the
+    step to put the stage on the ramp at the samples, as a fraction of the step.
+
+    With the ramp's lag b/k added to the quasi-static target, what is left of a held ramp
+    is a sawtooth; its periodic response at the samples must be what the lead adds. That
+    is x* = (I - Phi)^-1 Gamma_1, Gamma_1 the response over a step to the ramp w = t,
+    lead = x*_0 / dt_s: 1/2 for a stage slow against the step, near 1 for one that settles
+    within it (a stiff stage's resonance under a slow servo). 1/2 where I - Phi is singular
+    (an undamped resonance at a multiple of the step's frequency).
+    """
+    p00, _p01, p10, p11, g0, g1 = zoh(p.m, p.b, p.k, dt_s)
+    # Gamma_1 = h Gamma_0 - h A^-1 Phi B + A^-1 Gamma_0, with B = (0, k/m),
+    # A^-1 = ((-b/k, -m/k), (1, 0)), A^-1 B = (-1, 0) and Gamma_0 = k (g0, g1)
+    h, k = dt_s, p.k
+    r0 = h * k * g0 + h * p00 - p.b * g0 - p.m * g1
+    r1 = h * k * g1 + h * p10 + k * g0
+    a, b, c, d = 1.0 - p00, -_p01, -p10, 1.0 - p11
+    det = a * d - b * c
+    lead = (d * r0 - b * r1) / (det * h) if det != 0.0 else 0.5
+    return lead if math.isfinite(lead) else 0.5
 
 
 @dataclass(frozen=True)
@@ -100,8 +125,11 @@ class Servo:
         self.reading = np.zeros(len(self.compensator))
         # the quasi-static displacement is d u - z + f_ext / k
         self._offset = np.array([p.f_ext / p.k for p in self.compensator])
-        self._one = (self._offset.item(), self.voltage_min.item(), self.voltage_max.item()) \
-            if self._offset.size == 1 else None
+        # how far ahead of a target moving at its velocity the feedforward aims [s]
+        self._lead_s = np.array([ramp_lead(p, dt_s) * dt_s + p.b / p.k
+                                 for p in self.compensator])
+        self._one = (self._offset.item(), self.voltage_min.item(), self.voltage_max.item(),
+                     self._lead_s.item()) if self._offset.size == 1 else None
 
     def engage(self, u: np.ndarray, x: np.ndarray) -> None:
         """Take over from voltages u at true positions x, without a jump: the compensator
@@ -112,9 +140,11 @@ class Servo:
         ff = self._feedforward(self.target) if self.feedforward else 0.0
         self.pid.track(u, ff, self.target - reading)
 
-    def step(self, x: np.ndarray, dt_s: float | None = None) -> np.ndarray:
+    def step(self, x: np.ndarray, dt_s: float | None = None,
+             velocity: np.ndarray | None = None) -> np.ndarray:
         """The voltages for the next step, from the true positions x now (dt_s: the time
-        since the last step, when it is not the servo's period).
+        since the last step, when it is not the servo's period; velocity: the targets'
+        [m/s], where they are known to move so).
 
         Raises:
             ParameterError: If a position is NaN or infinite (nothing changes: it would stay
@@ -124,28 +154,41 @@ class Servo:
         if not (math.isfinite(x.item()) if x.size == 1 else np.isfinite(x).all()):
             raise ParameterError(f'positions must be finite, got {x.tolist()}')
         self.reading = self.sensor.read(x)
+        h = self.dt_s if dt_s is None else dt_s
         if self._one is not None:
-            return np.array([self._step_one(self.dt_s if dt_s is None else dt_s)])
-        target = self._reachable(self.target)
-        ff = self._feedforward(target) if self.feedforward else 0.0
-        u = self.pid.update(target, self.reading, self.dt_s if dt_s is None else dt_s, ff)
+            return np.array([self._step_one(h, 0.0 if velocity is None else velocity.item())])
+        lo = self.inverse.output(self.voltage_min)
+        lo += self._offset
+        hi = self.inverse.output(self.voltage_max)
+        hi += self._offset
+        # the targets, clamped to the positions the voltage limits give from here
+        target = np.minimum(np.maximum(self.target, lo), hi)  # cheaper than np.clip
+        if (target != self.target).any():
+            self.targets_clamped += 1
+        aim = target if velocity is None else np.minimum(np.maximum(
+            self.target + velocity * self._lead_s, lo), hi)
+        ff = self._feedforward(aim) if self.feedforward else 0.0
+        u = self.pid.update(target, self.reading, h, ff)
         self.inverse.apply(u)
         return u
 
-    def _step_one(self, dt_s: float) -> float:
+    def _step_one(self, dt_s: float, velocity: float) -> float:
         """`step` of a one-joint servo on floats: the same arithmetic as the arrays' path,
         in the same order, at a fraction of the cost."""
-        offset, voltage_min, voltage_max = self._one
+        offset, voltage_min, voltage_max, lead_s = self._one
         inverse = self.inverse
         target = self.target.item()
         reachable = target
-        if not inverse.reaches_one(target - offset, voltage_min, voltage_max):  # clamped?
+        aim = target + velocity * lead_s if velocity else target
+        if not (inverse.reaches_one(target - offset, voltage_min, voltage_max) and (
+                aim == target or inverse.reaches_one(aim - offset, voltage_min, voltage_max))):
             lo = inverse.output_one(voltage_min) + offset
             hi = inverse.output_one(voltage_max) + offset
             reachable = min(max(target, lo), hi)
+            aim = min(max(aim, lo), hi)
             if reachable != target:
                 self.targets_clamped += 1
-        ff = min(max(inverse.solve_one(reachable - offset), voltage_min), voltage_max) \
+        ff = min(max(inverse.solve_one(aim - offset), voltage_min), voltage_max) \
             if self.feedforward else 0.0
         u = self.pid.update_one(reachable, self.reading.item(), dt_s, ff)
         inverse.apply_one(u)
@@ -154,17 +197,6 @@ class Servo:
     def _feedforward(self, target: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(self.inverse.solve(target - self._offset),
                                      self.voltage_min), self.voltage_max)
-
-    def _reachable(self, target: np.ndarray) -> np.ndarray:
-        """The target, clamped to the positions the voltage limits give from here."""
-        lo = self.inverse.output(self.voltage_min)
-        lo += self._offset
-        hi = self.inverse.output(self.voltage_max)
-        hi += self._offset
-        clamped = np.minimum(np.maximum(target, lo), hi)  # cheaper than np.clip, array_equal
-        if (clamped != target).any():
-            self.targets_clamped += 1
-        return clamped
 
 
 TARGET_PREDICTIONS = ('hold', 'ramp')
@@ -209,6 +241,15 @@ class TargetRamp:
             return np.array([self._value.item() + self._slope.item() * max(ahead, 0)])
         ahead = np.minimum(t_ns - self._t_ns, self._span_ns)
         return self._value + self._slope * np.maximum(ahead, 0)
+
+    def velocity(self, t_ns: int) -> np.ndarray:
+        """The targets' velocity [m/s] at t_ns: each joint's slope while its ramp goes on,
+        0 once it is held (at its end, or before the second target)."""
+        if self._slope.size == 1:
+            moving = 0 <= t_ns - self._t_ns.item() < self._span_ns.item()
+            return np.array([self._slope.item() * 1e9 if moving else 0.0])
+        since = t_ns - self._t_ns
+        return np.where((since >= 0) & (since < self._span_ns), self._slope * 1e9, 0.0)
 
 
 SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)

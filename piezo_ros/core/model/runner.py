@@ -212,11 +212,15 @@ class StageRunner:
                 self.servo.target[joints] = values
 
     def _control(self) -> None:
-        """At a grid point in servo mode: the servo's voltages for the next step."""
-        ahead = None if self._ramp is None else self._ramp.at(self._t_ns + self.servo_period_ns)
-        if ahead is not None:
-            self.servo.target[:] = ahead
-        self._apply(self.servo.step(self.stage.position), None)
+        """At a grid point in servo mode: the servo's voltages for the next step (with a
+        ramp: its targets now, and their velocity for the feedforward)."""
+        now = None if self._ramp is None else self._ramp.at(self._t_ns)
+        if now is None:
+            self._apply(self.servo.step(self.stage.position), None)
+            return
+        self.servo.target[:] = now
+        self._apply(self.servo.step(self.stage.position,
+                                    velocity=self._ramp.velocity(self._t_ns)), None)
 
     def _apply(self, voltage: np.ndarray, joints: np.ndarray | None) -> None:
         if joints is None:
