@@ -92,15 +92,18 @@ def test_a_servo_at_its_own_rate_equals_its_offline_twin():
     assert stage.runner.servo_period_ns == 50_000
 
 
-def test_a_fast_servo_follows_ramped_targets_as_its_offline_twin():
-    """target_prediction ramp at 20 kHz: targets sent each ms along a ramp are followed
-    between them; the node equals the twin continuing each target along its slope."""
+@pytest.mark.parametrize('every', [1, 20])
+def test_a_servo_follows_ramped_targets_as_its_offline_twin(every):
+    """target_prediction ramp at 1 and 20 kHz: targets sent each ms along a ramp are
+    followed between them, the feedforward given their slope; the node equals the twin
+    continuing each target along its slope."""
     targets = {k: 2e-6 + 0.2e-6 * k for k in range(1, 80)} | {120: 5e-6}
-    states, _ = run_servo(targets, 150, servo_rate_hz=20000.0, target_prediction='ramp')
+    states, _ = run_servo(targets, 150, servo_rate_hz=1000.0 * every,
+                          target_prediction='ramp')
     x = np.array(states.position)[:, 0]
-    want = twin(targets, 150, every=20, ramp=True)
+    want = twin(targets, 150, every=every, ramp=True)
     assert np.max(np.abs(x - want)) <= 1e-9 * 20e-6
-    assert np.max(np.abs(x - twin(targets, 150, every=20))) > 1e-3 * 20e-6  # not held
+    assert np.max(np.abs(x - twin(targets, 150, every=every))) > 1e-3 * 20e-6  # not held
 
 
 def test_a_real_stage_s_twin_with_its_own_compensator_equals_its_offline_twin(tmp_path):
