@@ -30,6 +30,8 @@ def valid_params(draw) -> StageParams:
 @settings(max_examples=150, deadline=None)
 @example(StageParams(m=1.0, b=0.0, k=1.0, d=2.3345530155306175e-05, alpha=1.0, beta=5e-324,
                      gamma=0.0), [1.5], 5e-05)  # a denormal beta once broke the bound
+@example(StageParams(m=1.0, b=0.0, k=1.0, d=1e-09, alpha=1.0, beta=2.225073858507e-311,
+                     gamma=0.0), [2e-05], 5e-05)  # beta times du deep in the denormals
 @given(valid_params(), st.lists(st.floats(-200.0, 200.0), min_size=1, max_size=300),
        st.sampled_from([5e-5, 1e-3, 1e-2, 0.5]))
 def test_bounded_and_finite_for_any_valid_parameters_and_path(p, path, dt):

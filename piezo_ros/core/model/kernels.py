@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from piezo_ros.core.model.discretize import zoh as _zoh_python
+from piezo_ros.core.model.hysteresis import SERIES_BELOW
 from piezo_ros.core.model.hysteresis import crossing as _crossing_python
 
 # expm1(x) as its Taylor polynomial where |x| is small: to x^6 / 6! below 2^-7, to
@@ -66,11 +67,13 @@ def expm1(x: float) -> float:
 @_inline
 def _relax(z: float, s: float, w: float, alpha_d: float, c: float, y_inf: float) -> float:
     """z after a travel w in direction s on one branch: y = s z relaxes towards
-    y_inf = alpha d / c, y + (y - y_inf) e with e = expm1(-c w); dy/dw = alpha d where
-    c is 0 (or so small that y_inf overflows, and c w is below round-off)."""
-    if math.isinf(y_inf) or c == 0.0:
-        return z + s * alpha_d * w
-    return _relaxed(z, s, y_inf, expm1(-c * w))
+    y_inf = alpha d / c, y + (y - y_inf) e with e = expm1(-c w); where c w is tiny (c = 0,
+    or so small that y_inf overflows, or a product in the denormals that keeps few
+    digits) the float form's series."""
+    x = c * w
+    if math.isinf(y_inf) or abs(x) < SERIES_BELOW:
+        return z * math.exp(-x) + s * alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0)
+    return _relaxed(z, s, y_inf, expm1(-x))
 
 
 @_inline
@@ -110,7 +113,7 @@ def bouc_wen_half_and_whole(z: float, du: float, alpha_d: float, c_towards: floa
         s = 1.0 if du > 0.0 else -1.0
         towards = s * z < 0.0
         c, y_inf = (c_towards, y_towards) if towards else (c_away, y_away)
-        if not (math.isinf(y_inf) or c == 0.0):
+        if not (math.isinf(y_inf) or abs(c * du) < 2.0 * SERIES_BELOW):
             e_half = expm1(-0.5 * c * abs(du))
             z_whole = _relaxed(z, s, y_inf, e_half * (e_half + 2.0))
             if not towards or s * z_whole <= 0.0:
