@@ -33,15 +33,14 @@ def ramp_lead(p: StageParams, dt_s: float) -> float:
     within it (a stiff stage's resonance under a slow servo). 1/2 where I - Phi is singular
     (an undamped resonance at a multiple of the step's frequency).
     """
-    p00, _p01, p10, p11, g0, g1 = zoh(p.m, p.b, p.k, dt_s)
+    p00, p01, p10, p11, g0, g1 = zoh(p.m, p.b, p.k, dt_s)
     # Gamma_1 = h Gamma_0 - h A^-1 Phi B + A^-1 Gamma_0, with B = (0, k/m),
     # A^-1 = ((-b/k, -m/k), (1, 0)), A^-1 B = (-1, 0) and Gamma_0 = k (g0, g1)
     h, k = dt_s, p.k
     r0 = h * k * g0 + h * p00 - p.b * g0 - p.m * g1
     r1 = h * k * g1 + h * p10 + k * g0
-    a, b, c, d = 1.0 - p00, -_p01, -p10, 1.0 - p11
-    det = a * d - b * c
-    lead = (d * r0 - b * r1) / (det * h) if det != 0.0 else 0.5
+    det = (1.0 - p00) * (1.0 - p11) - p01 * p10  # of I - Phi
+    lead = ((1.0 - p11) * r0 + p01 * r1) / (det * h) if det != 0.0 else 0.5
     return lead if math.isfinite(lead) else 0.5
 
 
