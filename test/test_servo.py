@@ -138,13 +138,8 @@ def test_a_real_stage_s_twin_with_its_own_compensator_equals_its_offline_twin(tm
     for k in range(1, 131):
         for j in range(1, every + 1):
             twin_stage.advance()
-            t_ns = ((k - 1) * every + j) * h_ns
-            now = ramp.at(t_ns)
-            if now is None:
-                twin_stage.apply(servo.step(twin_stage.position))
-                continue
-            servo.target[:] = now
-            twin_stage.apply(servo.step(twin_stage.position, velocity=ramp.velocity(t_ns)))
+            twin_stage.apply(servo.step_ramped(twin_stage.position, ramp,
+                                               ((k - 1) * every + j) * h_ns))
         x.append(twin_stage.position[0])
         if k in targets:
             ramp.set(k * every * h_ns, np.array([targets[k]]), None, servo.target)

@@ -209,11 +209,8 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
         if ramp is not None:
             ramp.set(k * every * h_ns, r[k:k + 1], None, servo.target)
         for j in range(every):
-            if ramp is None:
-                stage.step(servo.step(stage.position))
-                continue
-            servo.target[:] = ramp.at((k * every + j) * h_ns)
-            stage.step(servo.step(stage.position, velocity=ramp.velocity((k * every + j) * h_ns)))
+            stage.step(servo.step(stage.position) if ramp is None else
+                       servo.step_ramped(stage.position, ramp, (k * every + j) * h_ns))
     return Tracking(mode.label, frequency_hz, 'twin', t, r, x)
 
 

@@ -171,6 +171,15 @@ class Servo:
         self.inverse.apply(u)
         return u
 
+    def step_ramped(self, x: np.ndarray, ramp: TargetRamp, t_ns: int) -> np.ndarray:
+        """`step` with the ramp's targets at t_ns and, while they move, their velocity
+        (before the ramp's first target: `step` on the targets held)."""
+        now = ramp.at(t_ns)
+        if now is None:
+            return self.step(x)
+        self.target[:] = now
+        return self.step(x, velocity=ramp.velocity(t_ns))
+
     def _step_one(self, dt_s: float, velocity: float) -> float:
         """`step` of a one-joint servo on floats: the same arithmetic as the arrays' path,
         in the same order, at a fraction of the cost."""

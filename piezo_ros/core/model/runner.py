@@ -29,6 +29,9 @@ class Controller(Protocol):
     def step(self, x: np.ndarray) -> np.ndarray:
         """The voltages for the next step, from the positions x now."""
 
+    def step_ramped(self, x: np.ndarray, ramp: TargetRamp, t_ns: int) -> np.ndarray:
+        """`step` with the targets (and their velocity) the ramp gives at t_ns."""
+
 
 @dataclass(frozen=True)
 class Advance:
@@ -214,13 +217,9 @@ class StageRunner:
     def _control(self) -> None:
         """At a grid point in servo mode: the servo's voltages for the next step (with a
         ramp: its targets now, and their velocity for the feedforward)."""
-        now = None if self._ramp is None else self._ramp.at(self._t_ns)
-        if now is None:
-            self._apply(self.servo.step(self.stage.position), None)
-            return
-        self.servo.target[:] = now
-        self._apply(self.servo.step(self.stage.position,
-                                    velocity=self._ramp.velocity(self._t_ns)), None)
+        x = self.stage.position
+        self._apply(self.servo.step(x) if self._ramp is None else
+                    self.servo.step_ramped(x, self._ramp, self._t_ns), None)
 
     def _apply(self, voltage: np.ndarray, joints: np.ndarray | None) -> None:
         if joints is None:
