@@ -307,32 +307,41 @@ def test_the_degenerate_bouc_wen_optimum_is_not_returned(real):
     assert all('beta' not in note or 'bound' in note for note in result.notes)
 
 
-def test_the_plain_model_s_better_basin_is_found(real):
-    """The plain Bouc-Wen model has (at least) two basins on the real recording, beta near
-    4e-4 and near 6e-3 1/V; the fit returns the lower. The reference: scipy's least_squares
-    of the same residual (all samples after the leading rest, offset removed) started in
-    the other basin converges there, to a larger residual than the fit's."""
+def test_of_two_near_optima_the_plain_model_keeps_the_one_that_follows_the_end(real):
+    """The plain Bouc-Wen model has two basins on the real recording, beta near 4e-4 and
+    near 6e-3 1/V, whose least squares agree within NEAR_OPTIMA; the fit keeps the one whose
+    residual over the last HELD_BACK of the samples is smaller, and says so. The reference:
+    scipy's least_squares of the same residual (all samples after the leading rest, offset
+    removed) started in each basin."""
     from scipy.optimize import least_squares
 
+    from piezo_ros.core.identify.models import HELD_BACK, NEAR_OPTIMA
     from piezo_ros.core.identify.simulate import displacement
 
-    found = fit_candidate([real], 'bouc_wen').params
+    found = fit_candidate([real], 'bouc_wen')
     moving = int(np.flatnonzero(real.voltage != 0.0)[0]) - 1
+    end = int(round((1.0 - HELD_BACK) * (real.voltage.size - moving)))
 
     def residual(theta: np.ndarray) -> np.ndarray:
         ln_k, ln_d, alpha, ln_beta, ratio = theta
-        p = found.with_values(k=math.exp(ln_k), d=math.exp(ln_d), alpha=alpha,
-                              beta=math.exp(ln_beta), gamma=math.exp(ln_beta) * ratio,
-                              sensor_offset=0.0)
+        p = found.params.with_values(k=math.exp(ln_k), d=math.exp(ln_d), alpha=alpha,
+                                     beta=math.exp(ln_beta), gamma=math.exp(ln_beta) * ratio,
+                                     sensor_offset=0.0)
         e = (displacement(p, real.excitation) - real.displacement)[moving:]
         return (e - e.mean()) * 1e6
 
-    other = least_squares(residual, [math.log(6.5e7), math.log(7.9e-7), 0.84, math.log(3.9e-4),
-                                     0.28], method='trf', x_scale='jac')
-    assert other.status > 0 and 2e-4 < math.exp(other.x[3]) < 1e-3  # stayed in its basin
-    assert np.sum(residual(np.array([math.log(found.k), math.log(found.d), found.alpha,
-                                     math.log(found.beta), found.gamma / found.beta])) ** 2
-                  ) < 0.99 * 2.0 * other.cost
+    basins = []
+    for start in ([6.5e7, 7.9e-7, 0.84, 3.9e-4, 0.28], [6.5e7, 1.7e-7, 0.37, 5.6e-3, 0.34]):
+        x = least_squares(residual, [math.log(start[0]), math.log(start[1]), start[2],
+                                     math.log(start[3]), start[4]], method='trf',
+                          x_scale='jac').x
+        assert 0.5 < math.exp(x[3]) / start[3] < 2.0  # stayed in its basin
+        e = residual(x)
+        basins.append((float(np.mean(e ** 2)), float(np.var(e[end:])), math.exp(x[3])))
+    (cost_a, end_a, beta_a), (cost_b, end_b, beta_b) = basins
+    assert abs(cost_a - cost_b) < NEAR_OPTIMA * min(cost_a, cost_b) and end_a < 0.9 * end_b
+    assert abs(found.params.beta / beta_a - 1.0) < 0.05
+    assert any('optima fit within' in n for n in found.notes)
 
 
 def test_a_state_of_another_model_is_refused_but_rest_fits_any():

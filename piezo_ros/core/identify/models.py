@@ -40,6 +40,10 @@ CREEP_ELEMENTS = 2  # first-order creep elements of the creep models
 STOPS = 16  # Prandtl-Ishlinskii stops, thresholds spread over half the voltage span
 HELD_BACK = 0.2  # the last part of each record that `auto` holds back to choose
 PARSIMONY = 0.05  # how much better on the held-back part a richer candidate must be
+# optima whose mean square residuals agree this well, the fit cannot tell apart: the one
+# that follows the last HELD_BACK of the fitted samples best is kept (later cycles
+# continue a recording's end, not its start)
+NEAR_OPTIMA = 0.05
 XTOL = 1e-5  # on theta (logarithms, ratios): a relative 1e-5
 FTOL = 1e-9  # on the mean square residual, relative to the start's
 COARSE_SAMPLES = 2500  # per record, of the global search
@@ -384,14 +388,43 @@ def _spread_starts(starts: Sequence[np.ndarray], costs: Sequence[float],
     return [starts[i] for i in chosen]
 
 
-def _distinct(results: Sequence, count: int) -> list[np.ndarray]:
-    """The best `count` optima of results (sorted best first), one per basin: two whose
-    costs agree to 1e-4 are taken for the same."""
+def _following_the_end(basis: _Model, found: Sequence, mask: np.ndarray,
+                       records: Sequence[Record]) -> tuple:
+    """Of the distinct optima found (best first) within NEAR_OPTIMA of the best's mean
+    square, the one whose residual over the last HELD_BACK of each record's fitted samples
+    (a constant offset removed per record) is least; and (mean square, that end's mean
+    square) of each such optimum."""
+    kept = [r for r in _basins(found) if r.fun <= (1.0 + NEAR_OPTIMA) * found[0].fun]
+    if len(kept) == 1:
+        return kept[0], []
+    ends, offset = [], 0
+    for r in records:
+        fitted = offset + np.flatnonzero(mask[offset:offset + r.displacement.size])
+        ends.append(fitted[int(round((1.0 - HELD_BACK) * fitted.size)):])
+        offset += r.displacement.size
+    near = []
+    for r in kept:
+        error = basis.solve(r.x, mask)[1]
+        parts = [error[e] - error[e].mean() for e in ends if e.size]
+        end = np.concatenate(parts)
+        near.append((r.fun, float(np.dot(end, end)) / max(end.size, 1)))
+    choice = min(range(len(kept)), key=lambda i: near[i][1])
+    return kept[choice], near
+
+
+def _basins(results: Sequence) -> list:
+    """The results (sorted best first), one per basin: two whose costs agree to 1e-4 are
+    taken for the same."""
     kept: list = []
     for r in results:
         if all(abs(r.fun - k.fun) > 1e-4 * k.fun for k in kept):
             kept.append(r)
-    return [r.x for r in kept[:count]]
+    return kept
+
+
+def _distinct(results: Sequence, count: int) -> list[np.ndarray]:
+    """The best `count` optima of results (sorted best first), one per basin."""
+    return [r.x for r in _basins(results)[:count]]
 
 
 def fit_candidate(records: Sequence[Record], model: str, mass: float = StageParams().m,
@@ -425,8 +458,8 @@ def fit_candidate(records: Sequence[Record], model: str, mass: float = StagePara
         starts = _distinct(found, refined)
     found, more, mask = _search(basis, records, rows, starts, progress, 'all samples, start',
                                 searches)
-    best = found[0]
     evaluations += more
+    best, near = _following_the_end(basis, found, mask, records)
     coef, error = basis.solve(best.x, mask)
     try:
         params = basis.params(best.x, coef)
@@ -434,6 +467,12 @@ def fit_candidate(records: Sequence[Record], model: str, mass: float = StagePara
         raise FitError(f'{model}: the solution is not a valid stage ({exc})') from None
     notes = [f'- b/m is held at Table 1\'s ({params.b / params.m:.6g} 1/s): the records do '
              'not show the fast pole.']
+    if len(near) > 1:
+        notes.append(f'- {len(near)} optima fit within {100 * NEAR_OPTIMA:g} % of each other '
+                     f'(RMS {", ".join(f"{1e3 * math.sqrt(f):.4g}" for f, _ in near)} nm); '
+                     'kept the one that follows the last '
+                     f'{100 * HELD_BACK:g} % of the fitted samples best (RMS '
+                     f'{", ".join(f"{1e3 * math.sqrt(e):.4g}" for _, e in near)} nm there).')
     unused = {f'ln tau{i + 1}' for i in range(elements)} - {
         f'ln tau{i + 1}' for i in basis.creeping(coef)}
     if unused:
