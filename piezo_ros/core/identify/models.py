@@ -400,7 +400,8 @@ def _following_the_end(basis: _Model, found: Sequence, mask: np.ndarray,
     ends, offset = [], 0
     for r in records:
         fitted = offset + np.flatnonzero(mask[offset:offset + r.displacement.size])
-        ends.append(fitted[int(round((1.0 - HELD_BACK) * fitted.size)):])
+        first = int(round((1.0 - HELD_BACK) * fitted.size))
+        ends.append(fitted[min(first, fitted.size - 1):] if fitted.size else fitted)
         offset += r.displacement.size
     near = []
     for r in kept:
