@@ -37,6 +37,12 @@ def crossing(c: float, q: float) -> float:
     return math.log1p(x) / c
 
 
+def relaxed_series(z: float, s: float, x: float, alpha_d: float, w: float) -> float:
+    """z after a travel w in direction s (+-1) on one branch where x = c w is below
+    SERIES_BELOW (c = 0 included): the relaxation's series, exact to round-off."""
+    return z * math.exp(-x) + s * alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0)
+
+
 def hysteresis_step(alpha_d: float, c_towards: float, c_away: float, y_towards: float,
                     y_away: float, z: float, du: float) -> float:
     """Eq 12 in closed form on floats, one joint: z after the voltage changes by du along a
@@ -56,14 +62,14 @@ def hysteresis_step(alpha_d: float, c_towards: float, c_away: float, y_towards: 
     if y < 0.0:
         x = c_towards * w
         y_new = (y - (y_towards - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
-                 else y * math.exp(-x) + alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0))
+                 else relaxed_series(y, 1.0, x, alpha_d, w))
         if not y_new > 0.0:
             return s * y_new
         w -= crossing(c_towards, -y / alpha_d)
         y = 0.0
     x = c_away * w
     return s * (y - (y_away - y) * math.expm1(-x) if abs(x) >= SERIES_BELOW
-                else y * math.exp(-x) + alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0))
+                else relaxed_series(y, 1.0, x, alpha_d, w))
 
 
 def hysteresis_update(z: float, du: float, alpha_d: float, beta: float, gamma: float) -> float:

@@ -21,6 +21,7 @@ from numba import njit
 from piezo_ros.core.model.discretize import zoh as _zoh_python
 from piezo_ros.core.model.hysteresis import SERIES_BELOW
 from piezo_ros.core.model.hysteresis import crossing as _crossing_python
+from piezo_ros.core.model.hysteresis import relaxed_series as _relaxed_series_python
 
 # expm1(x) as its Taylor polynomial where |x| is small: to x^6 / 6! below 2^-7, to
 # x^10 / 10! below 2^-3 (the first term left out is under 2^-53 of the sum); beyond, libm's
@@ -48,6 +49,7 @@ _inline = _jit(inline='always')
 
 zoh = _inline(_zoh_python)
 crossing = _inline(_crossing_python)  # the travel to z = 0, its series where c q is tiny
+relaxed_series = _inline(_relaxed_series_python)  # a branch's relaxation where c w is tiny
 
 
 @_inline
@@ -72,7 +74,7 @@ def _relax(z: float, s: float, w: float, alpha_d: float, c: float, y_inf: float)
     digits) the float form's series."""
     x = c * w
     if math.isinf(y_inf) or abs(x) < SERIES_BELOW:
-        return z * math.exp(-x) + s * alpha_d * w * (1.0 - x / 2.0 + x * x / 6.0)
+        return relaxed_series(z, s, x, alpha_d, w)
     return _relaxed(z, s, y_inf, expm1(-x))
 
 
