@@ -247,6 +247,20 @@ def test_a_bouc_wen_model_is_identified_to_half_a_percent(model):
                                                          rel=0.005)
 
 
+def test_creep_elements_come_out_by_time_constant_whichever_order_the_search_took():
+    """The creep elements are interchangeable: a search that found them the other way
+    round (started so) writes the same model, elements by time constant, each with its
+    own gain."""
+    truth = StageParams(m=TABLE.m, b=TABLE.m * FAST, k=TABLE.m * FAST * 90.0, d=1.2e-6,
+                        alpha=0.42, beta=0.021, gamma=0.008, creep_gains=(8e-8, 1.5e-7),
+                        creep_time_constants_s=(0.05, 0.8))
+    swapped = np.array([math.log(0.021), 0.008 / 0.021, math.log(90.0),
+                        math.log(0.8), math.log(0.05)])
+    p = fit_candidate([recording(truth)], 'bouc_wen_creep', start=swapped).params
+    assert p.creep_time_constants_s == pytest.approx((0.05, 0.8), rel=0.005)
+    assert p.creep_gains == pytest.approx((8e-8, 1.5e-7), rel=0.005)
+
+
 def test_a_prandtl_ishlinskii_model_is_identified_to_half_a_percent():
     """Weights on the fit's own thresholds, creep and a quadratic term: each within 0.5 %."""
     probe = recording(StageParams())

@@ -264,11 +264,13 @@ class _Model:
         s, c = self.shape(theta), dict(zip(self.linear_names, coef))
         p = _dynamics(self.problem.mass, s['k/b'])
         d = c['d'] + sum(c[f'w{i + 1}'] for i in range(STOPS) if self.stops.size)
+        # the elements are interchangeable (the grid starts them in either order, and
+        # round-off picks one): written by time constant
+        creep = sorted((s[f'tau{i + 1}'], c[f'g{i + 1}']) for i in self.creeping(coef))
         values = dict(m=p.m, b=p.b, k=p.k, d=d, sensor_offset=c['sensor_offset'],
                       d_quadratic=c.get('d_quadratic', 0.0),
-                      creep_gains=tuple(c[f'g{i + 1}'] for i in self.creeping(coef)),
-                      creep_time_constants_s=tuple(s[f'tau{i + 1}']
-                                                   for i in self.creeping(coef)))
+                      creep_gains=tuple(g for _, g in creep),
+                      creep_time_constants_s=tuple(tau for tau, _ in creep))
         if self.name == PRANDTL_ISHLINSKII:
             weights = tuple(c[f'w{i + 1}'] for i in range(STOPS))
             kept = [i for i, w in enumerate(weights) if w > 0.0]
