@@ -12,7 +12,7 @@ from reference import assert_round_off, reference_held, reference_hysteresis
 from piezo_ros.core import ParameterError, PiezoStage, StageParams
 from piezo_ros.core.control import (InverseHysteresis, Pid, PidGains, RoundedTriangle,
                                     feedforward, monotonicity)
-from piezo_ros.core.control.servo import SensorModel, Servo, TargetRamp
+from piezo_ros.core.control.servo import Sensor, SensorModel, Servo, TargetRamp
 
 TABLE1 = StageParams()
 MISMATCHED = TABLE1.with_values(alpha=TABLE1.alpha * 1.1, beta=TABLE1.beta * 0.8,
@@ -405,8 +405,8 @@ def test_the_inverse_s_sure_reach_is_within_the_range_the_voltages_give():
 
 
 def test_a_one_joint_ramp_is_the_arrays_ramp():
-    """TargetRamp.at on floats for one joint: the arrays' arithmetic, to the bit (integer
-    nanoseconds and one multiply-add)."""
+    """TargetRamp.at_one on floats: the arrays' arithmetic (at, velocity), to the bit
+    (integer nanoseconds and one multiply-add)."""
     one, two = TargetRamp(1), TargetRamp(2)
     rng = np.random.default_rng(3)
     t = 0
@@ -417,5 +417,22 @@ def test_a_one_joint_ramp_is_the_arrays_ramp():
         one.set(t, np.array([value]), None, held[:1])
         two.set(t, held, None, held)
         for ahead in (0, 37_000, 1_500_000, 5_000_000):
-            assert one.at(t + ahead)[0] == two.at(t + ahead)[0]
-            assert one.velocity(t + ahead)[0] == two.velocity(t + ahead)[0]
+            assert one.at_one(t + ahead) == (two.at(t + ahead)[0], two.velocity(t + ahead)[0])
+
+
+@pytest.mark.parametrize('model', [SensorModel(), SensorModel(bandwidth_hz=300.0),
+                                   SensorModel(noise_rms_m=2e-9, resolution_m=1e-10,
+                                               bandwidth_hz=2000.0, seed=7)],
+                         ids=['ideal', 'lag', 'lag, noise, resolution'])
+def test_a_one_joint_sensor_reads_on_floats_as_on_its_array(model):
+    """Sensor.read_one: read's arithmetic and noise draws, to the bit (IEEE multiply-adds
+    and one normal deviate a reading either way), from a first reading through the lag's
+    state; a reading on the array between keeps the two in step."""
+    floats, arrays = Sensor(model, 1, 1e-4), Sensor(model, 1, 1e-4)
+    x = 30e-6 * np.sin(np.arange(400) * 0.05)
+    for k, value in enumerate(x):
+        if k == 150:  # the servo's engage reads on the array
+            floats.read(np.array([value]))
+            arrays.read(np.array([value]))
+            continue
+        assert floats.read_one(float(value)) == arrays.read(np.array([value]))[0]

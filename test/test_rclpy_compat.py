@@ -21,8 +21,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from piezo_ros.nodes import rclpy_compat
-from piezo_ros.nodes.rclpy_compat import (RCLError, SetParametersService, take, take_clock,
-                                          wants_info, with_info)
+from piezo_ros.nodes.rclpy_compat import (RCLError, SetParametersService, serialized_publish,
+                                          take, take_clock, wants_info, with_info)
 
 DEPTH = QoSProfile(depth=100)
 
@@ -51,6 +51,26 @@ def test_take_empties_a_burst_without_waiting():
         assert taken[-1][1]['publication_sequence_number'] > taken[0][1][
             'publication_sequence_number']
         assert take(sub) is None
+
+
+def test_a_serialized_publish_sends_each_message_in_order():
+    """The batch's messages cross DDS, in order, as Publisher.publish of the same bytes
+    would send them; the publisher's handle is released after the batch."""
+    from rclpy.serialization import serialize_message
+    with graph() as g:
+        node = g.add(rclpy.create_node('batcher', context=g.context))
+        got: list[float] = []
+        node.create_subscription(Float64, 'batch', lambda m: got.append(m.data), DEPTH)
+        pub = node.create_publisher(Float64, 'batch', DEPTH)
+        g.wait_for(lambda: pub.get_subscription_count() > 0, what='the match')
+        values = [0.25 * k - 3.0 for k in range(7)]
+        with serialized_publish(pub) as publish:
+            for value in values:
+                publish(serialize_message(Float64(data=value)))
+        g.wait_for(lambda: len(got) == len(values), what='the batch')
+        assert got == values
+        node.destroy_publisher(pub)  # it waits for a handle that is held
+        assert pub not in node.publishers
 
 
 @pytest.mark.parametrize('executor', ['events', 'single'])

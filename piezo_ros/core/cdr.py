@@ -91,35 +91,46 @@ class JointStateEncoder:
             prefix += _string(name, 8 + len(prefix))
         self._names_end = 8 + len(prefix)  # payload offset after the names
         self._prefix = prefix
-        self._layouts: dict[tuple[int, int, int], tuple[bytearray, tuple[int, int, int]]] = {}
+        self._layouts: dict[tuple[int, int, int], tuple[bytearray, tuple[_Field, ...]]] = {}
 
-    def _layout(self, sizes: tuple[int, int, int]) -> tuple[bytearray, tuple[int, int, int]]:
-        body, offsets = bytearray(), []
+    def _layout(self, sizes: tuple[int, int, int]) -> tuple[bytearray, tuple[_Field, ...]]:
+        body, fields = bytearray(), []
         size = self._names_end
-        for n in sizes:
+        for i, n in enumerate(sizes):
             body += b'\x00' * _pad(size + len(body), 4) + struct.pack('<I', n)
             if n:
                 body += b'\x00' * _pad(size + len(body), 8)
-            offsets.append(_HEADER + size + len(body))
+                fields.append(_Field(i, _HEADER + size + len(body), n))
             body += bytes(8 * n)
         template = bytearray(ENCAPSULATION_LE + bytes(8) + self._prefix + body)
-        return template, tuple(offsets)
+        return template, tuple(fields)
 
     def encode(self, t_ns: int, position: np.ndarray, velocity: np.ndarray,
                effort: np.ndarray) -> bytes:
         """The serialized message stamped t_ns [ns] (header.stamp) with these float64
         arrays (any lengths, an empty array for an absent field)."""
-        arrays = (position, velocity, effort)
         sizes = (len(position), len(velocity), len(effort))
         layout = self._layouts.get(sizes)
         if layout is None:
             layout = self._layouts[sizes] = self._layout(sizes)
-        template, offsets = layout
+        template, fields = layout
         struct.pack_into('<iI', template, _HEADER, *divmod(int(t_ns), 1_000_000_000))
-        for offset, n, values in zip(offsets, sizes, arrays):
-            if n:
-                template[offset:offset + 8 * n] = np.asarray(values, '<f8').tobytes()
+        arrays = (position, velocity, effort)
+        for i, offset, n in fields:
+            if n == 1:  # one joint: packed as a float, cheaper than through an array's bytes
+                struct.pack_into('<d', template, offset, arrays[i][0])
+            else:
+                template[offset:offset + 8 * n] = np.asarray(arrays[i], '<f8').tobytes()
         return bytes(template)
+
+
+class _Field(NamedTuple):
+    """Where the values of one of a JointState's arrays go: its index among position,
+    velocity and effort, its payload offset and its length (> 0)."""
+
+    index: int
+    offset: int
+    n: int
 
 
 def decode_joint_state(data: bytes) -> tuple[int, list[str], list[np.ndarray]]:

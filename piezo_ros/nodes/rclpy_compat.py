@@ -5,12 +5,14 @@ each workaround to its purpose, so an rclpy that changes one fails there by name
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter_service import ParameterService
+from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 from rclpy.time_source import TimeSource
 
@@ -29,6 +31,18 @@ def take(sub: Subscription) -> tuple | None:
     """
     with sub.handle:
         return sub.handle.take_message(sub.msg_type, sub.raw)
+
+
+@contextmanager
+def serialized_publish(pub: Publisher) -> Iterator[Callable[[bytes], None]]:
+    """A publish of serialized messages on pub, for a batch of them.
+
+    Publisher.publish takes its handle and checks the message's type once per message: for
+    a servo's 20 a tick that is a good part of their cost. This takes the handle once.
+    """
+    handle = pub.handle
+    with handle:  # held: not destroyed meanwhile
+        yield handle.publish_raw
 
 
 def with_info(callback: Callable[[Any, dict], None]) -> Callable[..., None]:

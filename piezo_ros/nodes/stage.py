@@ -36,6 +36,7 @@ from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
                                     destroyed_if_refused, guard, per_joint, servo_parameters)
 from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
+from piezo_ros.nodes.rclpy_compat import serialized_publish
 from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
@@ -328,15 +329,16 @@ class PiezoStageNode(Node):
 
     def _publish_applied(self) -> None:
         applied = self._runner.take_applied()
-        if self._pub_applied is None:
+        if self._pub_applied is None or not applied:
             return
-        for event in applied:
-            # effort: the voltages from the stamp on; a return to rest also carries the state
-            # set then (zero), which marks it on the timeline (core.model.runner.rest_marks)
-            state = self._zeros if event.rest else self._no_values
-            self._pub_applied.publish(self._encoder.encode(event.t_ns, state, state,
-                                                           event.voltage))
-            self._applied_published += 1
+        encode, zeros, no_values = self._encoder.encode, self._zeros, self._no_values
+        with serialized_publish(self._pub_applied) as publish:
+            for event in applied:
+                # effort: the voltages from the stamp on; a return to rest also carries the
+                # state set then (zero), which marks it on the timeline (runner.rest_marks)
+                state = zeros if event.rest else no_values
+                publish(encode(event.t_ns, state, state, event.voltage))
+                self._applied_published += 1
 
     def _on_voltage(self, data: bytes) -> None:
         self._intake(self._subs[0], data, decode_float64,

@@ -94,6 +94,20 @@ class Sensor:
             reading = np.round(reading / m.resolution_m) * m.resolution_m
         return reading
 
+    def read_one(self, x: float) -> float:
+        """`read` of one joint's position [m], on floats (the same arithmetic)."""
+        m = self.model
+        reading = x
+        if self._lag:
+            if self._filtered is not None:
+                reading = self._lag * self._filtered.item() + (1.0 - self._lag) * x
+            self._filtered = np.array([reading])
+        if m.noise_rms_m:
+            reading = reading + self._rng.normal(0.0, m.noise_rms_m)
+        if m.resolution_m:
+            reading = float(np.round(reading / m.resolution_m)) * m.resolution_m
+        return reading
+
 
 class Servo:
     """Position control of every joint at one step rate.
@@ -149,13 +163,13 @@ class Servo:
             ParameterError: If a position is NaN or infinite (nothing changes: it would stay
                 in the sensor's lag and the integrator for good).
         """
-        x = np.asarray(x, float)
-        if not (math.isfinite(x.item()) if x.size == 1 else np.isfinite(x).all()):
-            raise ParameterError(f'positions must be finite, got {x.tolist()}')
-        self.reading = self.sensor.read(x)
         h = self.dt_s if dt_s is None else dt_s
         if self._one is not None:
-            return np.array([self._step_one(h, 0.0 if velocity is None else velocity.item())])
+            return np.array([self._step_one(x, h, 0.0 if velocity is None else velocity.item())])
+        x = np.asarray(x, float)
+        if not np.isfinite(x).all():
+            raise ParameterError(f'positions must be finite, got {x.tolist()}')
+        self.reading = self.sensor.read(x)
         lo = self.inverse.output(self.voltage_min)
         lo += self._offset
         hi = self.inverse.output(self.voltage_max)
@@ -174,15 +188,26 @@ class Servo:
     def step_ramped(self, x: np.ndarray, ramp: TargetRamp, t_ns: int) -> np.ndarray:
         """`step` with the ramp's targets at t_ns and, while they move, their velocity
         (before the ramp's first target: `step` on the targets held)."""
+        if self._one is not None:  # floats throughout, as `step`
+            now = ramp.at_one(t_ns)
+            if now is None:
+                return self.step(x)
+            self.target[0] = now[0]
+            return np.array([self._step_one(x, self.dt_s, now[1])])
         now = ramp.at(t_ns)
         if now is None:
             return self.step(x)
         self.target[:] = now
         return self.step(x, velocity=ramp.velocity(t_ns))
 
-    def _step_one(self, dt_s: float, velocity: float) -> float:
+    def _step_one(self, x: np.ndarray | float, dt_s: float, velocity: float) -> float:
         """`step` of a one-joint servo on floats: the same arithmetic as the arrays' path,
         in the same order, at a fraction of the cost."""
+        position = x if type(x) is float else float(np.asarray(x).item())
+        if not math.isfinite(position):
+            raise ParameterError(f'positions must be finite, got {[position]}')
+        reading = self.sensor.read_one(position)
+        self.reading[0] = reading
         offset, voltage_min, voltage_max, lead_s = self._one
         inverse = self.inverse
         target = self.target.item()
@@ -198,7 +223,7 @@ class Servo:
                 self.targets_clamped += 1
         ff = min(max(inverse.solve_one(aim - offset), voltage_min), voltage_max) \
             if self.feedforward else 0.0
-        u = self.pid.update_one(reachable, self.reading.item(), dt_s, ff)
+        u = self.pid.update_one(reachable, reading, dt_s, ff)
         inverse.apply_one(u)
         return u
 
@@ -244,20 +269,22 @@ class TargetRamp:
         """The targets at t_ns (None before the first is given)."""
         if self._value is None:
             return None
-        if self._slope.size == 1:  # one joint: the same arithmetic on floats, cheaper
-            ahead = min(t_ns - self._t_ns.item(), self._span_ns.item())
-            return np.array([self._value.item() + self._slope.item() * max(ahead, 0)])
         ahead = np.minimum(t_ns - self._t_ns, self._span_ns)
         return self._value + self._slope * np.maximum(ahead, 0)
 
     def velocity(self, t_ns: int) -> np.ndarray:
         """The targets' velocity [m/s] at t_ns: each joint's slope while its ramp goes on,
         0 once it is held (at its end, or before the second target)."""
-        if self._slope.size == 1:
-            moving = 0 <= t_ns - self._t_ns.item() < self._span_ns.item()
-            return np.array([self._slope.item() * 1e9 if moving else 0.0])
         since = t_ns - self._t_ns
         return np.where((since >= 0) & (since < self._span_ns), self._slope * 1e9, 0.0)
+
+    def at_one(self, t_ns: int) -> tuple[float, float] | None:
+        """`at` and `velocity` of a one-joint ramp, on floats (the same arithmetic)."""
+        if self._value is None:
+            return None
+        since, span, slope = t_ns - self._t_ns.item(), self._span_ns.item(), self._slope.item()
+        return (self._value.item() + slope * max(min(since, span), 0),
+                slope * 1e9 if 0 <= since < span else 0.0)
 
 
 SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)

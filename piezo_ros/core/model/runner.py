@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
@@ -41,10 +41,10 @@ class Advance:
     jumped_back: bool = False
 
 
-@dataclass(frozen=True)
-class Applied:
+class Applied(NamedTuple):
     """What the model saw at an instant: the voltages of every joint from t_ns on, or (rest)
-    the state set to rest at t_ns. The sequence of these is the exact input timeline."""
+    the state set to rest at t_ns. The sequence of these is the exact input timeline (one
+    per servo step: a tuple, cheaper to make than a frozen dataclass)."""
 
     t_ns: int
     voltage: np.ndarray
