@@ -201,3 +201,33 @@ def test_ramped_targets_give_the_feedforward_its_inverse_dynamics(f_hz, bound_pe
                             TwinMode('servo', 'identified', pid=True, ramp=ramp), periods=2)
         return rms_percent(run.error_m[run.time_s >= 1.0 / f_hz], TWIN_SPAN_M)
     assert rms(True) <= bound_percent < rms(False)
+
+
+# gamma < 0: z relaxes faster towards zero than away from it
+ASYMMETRIC = CREEPING.with_values(beta=0.03, gamma=-0.005)
+
+
+@pytest.mark.parametrize('p', [CREEPING, ASYMMETRIC, REAL_TWIN], ids=['creeping',
+                                                                  'asymmetric', 'real twin'])
+def test_one_bouc_wen_joint_inverts_on_floats_as_among_two_in_newton_s_few_steps(p):
+    """InverseModel of one Bouc-Wen joint solves on floats (a Newton step on y's slope from
+    eq 12, bracketed): the voltages of the same joint among two (the arrays' regula falsi)
+    to round-off, along a servo's path at 20 kHz with reversals, and each solve in at most
+    five steps, as Newton's quadratic convergence gives where the slope is y's own."""
+    dt_s = 5e-5
+    one = InverseModel([p], dt_s, LOW, HIGH)
+    two = InverseModel([p, p.with_values(alpha=0.2)], dt_s, LOW, HIGH)
+    t = np.arange(4000) * dt_s
+    r = p.sensor_offset + 12e-6 * (1.0 - np.cos(2 * np.pi * 5.0 * t)) + 1e-7 * np.sin(
+        2 * np.pi * 170.0 * t)
+    worst = 0
+    for target in r:
+        one.iterations = 0
+        u = one.solve_one(float(target))
+        worst = max(worst, one.iterations)
+        assert two.solve(np.array([target, target]))[0] == pytest.approx(u, rel=1e-12,
+                                                                          abs=1e-12)
+        one.apply_one(u)
+        two.apply(np.array([u, u]))
+    assert worst <= 5
+    assert abs(one.output_one(one.u.item()) - two.output(two.u)[0]) <= 1e-12 * np.ptp(r)

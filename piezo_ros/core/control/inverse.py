@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from piezo_ros.core.model.hysteresis import BoucWen
 from piezo_ros.core.model.params import ParameterError, StageParams, finite
 from piezo_ros.core.model.stage import bouc_wen
 
@@ -108,7 +109,11 @@ class InverseHysteresis:
         # the root lies between u + gap / d and u + gap / s_min (same side as gap)
         near, far = self.u + gap / self._d, self.u + gap / self._slope_min
         lo, hi = np.minimum(near, far), np.maximum(near, far)
-        u = near.copy()
+        # from the tangent at u_prev on the branch the gap goes along, inside the bracket
+        slope = self._d - (self._ad - self._beta * np.sign(gap) * self.z
+                           - self._gamma * np.abs(self.z))
+        u = np.where(slope > 0.0, np.minimum(np.maximum(
+            self.u + gap / np.where(slope > 0.0, slope, self._d), lo), hi), near)
         for i in range(1, MAX_ITERATIONS + 1):
             g = self.output(u) - y
             lo = np.where(g < 0.0, u, lo)
@@ -140,7 +145,10 @@ class InverseHysteresis:
         gap = y - (d * u_prev - z_prev)
         near, far = u_prev + gap / d, u_prev + gap / slope_min
         lo, hi = min(near, far), max(near, far)
-        u = near
+        # from the tangent at u_prev on the branch the gap goes along, inside the bracket
+        s = math.copysign(1.0, gap) if gap else 0.0
+        slope = d - (ad - beta * s * z_prev - gamma * abs(z_prev))
+        u = min(max(u_prev + gap / slope, lo), hi) if slope > 0.0 else near
         for i in range(1, MAX_ITERATIONS + 1):
             z_new = self._model.update_one(z_prev, u - u_prev)
             g = (d * u - z_new) - y
@@ -255,6 +263,19 @@ class InverseModel:
                     'has no unique inverse')
         self._tolerance = tolerance
         self.iterations = 0
+        # one joint of a Bouc-Wen model: on floats. Over a step with u held the creep
+        # elements add sum(c a) + u sum(g (1 - a)) (a = exp(-dt_s / tau)): linear in u
+        self._one = None
+        self._decay = None if self._creep is None else \
+            np.exp(-dt_s / self._creep.time_constants_s[0])
+        if len(joints) == 1 and isinstance(self._h, BoucWen):
+            creep_gain = 0.0 if self._creep is None else \
+                float(np.dot(self._creep.gains[0], 1.0 - self._decay))
+            h = self._h
+            self._one = (float(self._d[0]), float(self._q[0]), float(self._offset[0]),
+                         creep_gain, float(self._base[0]), float(self._rise[0]),
+                         float(self._top[0]), float(h.alpha_d[0]), float(h.c_towards[0]),
+                         float(h.c_away[0]))
         self.reset()
 
     def reset(self, u: np.ndarray | None = None, z: np.ndarray | None = None) -> None:
@@ -262,6 +283,13 @@ class InverseModel:
         self.u = np.zeros(self._d.shape) if u is None else np.array(u, float)
         self.z = self._h.rest() if z is None else np.array(z, float)
         self.c = None if self._creep is None else self._creep.rest()
+        self._held()
+
+    def _held(self) -> None:
+        """What the creep elements keep of their state over a step, sum(c a), for the
+        one-joint path (0 without creep)."""
+        self._creep_held = 0.0 if self.c is None or self._one is None else \
+            float(np.dot(self.c[0], self._decay))
 
     def output(self, u: np.ndarray) -> np.ndarray:
         """y if the voltage went from the current one to u (and were held for a step)."""
@@ -284,6 +312,8 @@ class InverseModel:
         y = np.asarray(y, float)
         if not np.isfinite(y).all():
             raise ParameterError(f"the inverse's targets must be finite, got {y.tolist()}")
+        if self._one is not None and y.size == 1:
+            return np.array([self.solve_one(y.item())])
         y = np.broadcast_to(y, self._d.shape)
         gap = y - self.output(self.u)
         slope_min = self._base - self._rise * np.abs(self._h.output(self.z))
@@ -321,19 +351,77 @@ class InverseModel:
         if self.c is not None:
             self._creep.advance(self.c, u, self._dt_s)
         self.u = np.array(u)
+        self._held()
 
     def output_one(self, u: float) -> float:
-        return float(self.output(np.array([u]))[0])
+        """`output` of one joint, on floats."""
+        if self._one is None:
+            return float(self.output(np.array([u]))[0])
+        d, q, offset, creep_gain, *_ = self._one
+        z = self._h.update_one(self.z.item(), u - self.u.item())
+        return d * u + q * u * u - z + offset + (self._creep_held + creep_gain * u)
 
     def reaches_one(self, _y: float, _voltage_min: float, _voltage_max: float) -> bool:
         """Not sure without computing the range (see InverseHysteresis.reaches_one)."""
         return False
 
     def solve_one(self, y: float) -> float:
-        return float(self.solve(np.array([y]))[0])
+        """`solve` of one joint of a Bouc-Wen model on floats: Newton on y(u), whose
+        slope is d + 2 d_quadratic u + the creep's gain - dz/du (eq 12: alpha d - c s z at
+        the new z, c by the branch), bracketed by the slope bounds and bisected where a
+        step would leave the bracket; to round-off, or ArithmeticError."""
+        if self._one is None:
+            return float(self.solve(np.array([y]))[0])
+        d, q, offset, creep_gain, base, rise, top, alpha_d, c_towards, c_away = self._one
+        finite(y, "the inverse's targets")
+        update, u_prev, z_prev = self._h.update_one, self.u.item(), self.z.item()
+        y_held = y - offset - self._creep_held  # what d u + q u^2 + creep_gain u - z is to be
+        linear = d + creep_gain
+        gap = y_held - (linear * u_prev + q * u_prev * u_prev - z_prev)
+        a, b = u_prev + gap / top, u_prev + gap / (base - rise * abs(z_prev))
+        lo, hi = min(a, b), max(a, b)
+        # from the tangent at u_prev on the branch the gap goes along, inside the bracket
+        y_branch = z_prev if gap > 0.0 else -z_prev if gap < 0.0 else 0.0  # s z
+        slope = linear + 2.0 * q * u_prev - (
+            alpha_d - (c_towards if y_branch < 0.0 else c_away) * y_branch)
+        u = min(max(u_prev + gap / slope, lo), hi) if slope > 0.0 else a
+        for i in range(1, MAX_ITERATIONS + 1):
+            z_new = update(z_prev, u - u_prev)
+            g = (linear * u + q * u * u - z_new) - y_held
+            if g == 0.0:  # exactly there: keep it
+                self.iterations = max(self.iterations, i)
+                return u
+            if g < 0.0:
+                lo = u
+            else:
+                hi = u
+            y_branch = z_new if u > u_prev else -z_new if u < u_prev else 0.0
+            slope = linear + 2.0 * q * u - (
+                alpha_d - (c_towards if y_branch < 0.0 else c_away) * y_branch)
+            newton = u - g / (slope if slope > 0.0 else top)
+            close = self._tolerance * (1.0 + abs(u))
+            if slope > 0.0 and abs(newton - u) <= close:  # y's own slope: u is that close
+                self.iterations = max(self.iterations, i)
+                return newton
+            nxt = newton if lo < newton < hi else 0.5 * (lo + hi)
+            if abs(nxt - u) <= close:
+                self.iterations = max(self.iterations, i)
+                return nxt
+            u = nxt
+        raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
+                              f'iterations (residual {abs(g):.3g} m)')
 
     def apply_one(self, u: float) -> None:
-        self.apply(np.array([u]))
+        """`apply` of one joint, on floats (its arrays written in place)."""
+        if self._one is None:
+            self.apply(np.array([u]))
+            return
+        du = finite(u, "the inverse's voltages") - self.u.item()
+        self.z[0] = self._h.update_one(self.z.item(), du)
+        if self.c is not None:
+            self._creep.advance(self.c, np.array([u]), self._dt_s)
+        self.u[0] = u
+        self._held()
 
     def step(self, y: np.ndarray) -> np.ndarray:
         """`solve` for y and `apply` the result."""

@@ -70,7 +70,9 @@ class Creep:
         for j, p in enumerate(joints):
             self.gains[j, :len(p.creep_gains)] = p.creep_gains
             self.time_constants_s[j, :len(p.creep_gains)] = p.creep_time_constants_s
-        self._decay: tuple[float, np.ndarray] = (math.nan, self.gains)
+        self._gains_one = self.gains[0].tolist()
+        # the decay over the last duration advanced by (and its first row's, as floats)
+        self._decay: tuple[float, np.ndarray, list[float]] = (math.nan, self.gains, [])
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.gains.shape)
@@ -78,7 +80,14 @@ class Creep:
     def advance(self, c: np.ndarray, u: np.ndarray, duration_s: float) -> None:
         """c, in place, after duration_s with u held: c -> g u + (c - g u) exp(-h / tau)."""
         if self._decay[0] != duration_s:
-            self._decay = (duration_s, np.exp(-duration_s / self.time_constants_s))
+            decay = np.exp(-duration_s / self.time_constants_s)
+            self._decay = (duration_s, decay, decay[0].tolist())
+        if c.shape[0] == 1:  # one joint: the same arithmetic on floats (cheaper on a row)
+            row, v = c[0], float(u[0])
+            for i, (g, a) in enumerate(zip(self._gains_one, self._decay[2])):
+                target = g * v
+                row[i] = (row[i] - target) * a + target
+            return
         target = self.gains * u[:, None]
         c -= target
         c *= self._decay[1]
