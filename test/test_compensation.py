@@ -207,8 +207,8 @@ def test_ramped_targets_give_the_feedforward_its_inverse_dynamics(f_hz, bound_pe
 ASYMMETRIC = CREEPING.with_values(beta=0.03, gamma=-0.005)
 
 
-@pytest.mark.parametrize('p', [CREEPING, ASYMMETRIC, REAL_TWIN], ids=['creeping',
-                                                                  'asymmetric', 'real twin'])
+@pytest.mark.parametrize('p', [CREEPING, ASYMMETRIC, REAL_TWIN],
+                         ids=['creeping', 'asymmetric', 'real twin'])
 def test_one_bouc_wen_joint_inverts_on_floats_as_among_two_in_newton_s_few_steps(p):
     """InverseModel of one Bouc-Wen joint solves on floats (a Newton step on y's slope from
     eq 12, bracketed): the voltages of the same joint among two (the arrays' regula falsi)
@@ -225,8 +225,8 @@ def test_one_bouc_wen_joint_inverts_on_floats_as_among_two_in_newton_s_few_steps
         one.iterations = 0
         u = one.solve_one(float(target))
         worst = max(worst, one.iterations)
-        assert two.solve(np.array([target, target]))[0] == pytest.approx(u, rel=1e-12,
-                                                                          abs=1e-12)
+        got = two.solve(np.array([target, target]))[0]
+        assert got == pytest.approx(u, rel=1e-12, abs=1e-12)
         one.apply_one(u)
         two.apply(np.array([u, u]))
     assert worst <= 5
