@@ -21,8 +21,9 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from piezo_ros.nodes import rclpy_compat
-from piezo_ros.nodes.rclpy_compat import (RCLError, SetParametersService, serialized_publish,
-                                          take, take_clock, wants_info, with_info)
+from piezo_ros.nodes.rclpy_compat import (RCLError, SetParametersService, now_ns,
+                                          serialized_publish, take, take_clock, wants_info,
+                                          with_info)
 
 DEPTH = QoSProfile(depth=100)
 
@@ -120,6 +121,7 @@ def test_a_taken_clock_has_no_clock_subscription_and_follows_its_callback():
         assert '/clock' not in {s.topic_name for s in node.subscriptions}
         source.clock_callback(Clock(clock=rclpy.time.Time(seconds=7).to_msg()))
         assert node.get_clock().now().nanoseconds == 7_000_000_000
+        assert now_ns(node.get_clock()) == 7_000_000_000  # the simulated time too
 
 
 def test_the_rclpy_checked_is_the_one_installed(monkeypatch):

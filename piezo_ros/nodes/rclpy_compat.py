@@ -10,6 +10,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.clock import Clock
 from rclpy.node import Node
 from rclpy.parameter_service import ParameterService
 from rclpy.publisher import Publisher
@@ -43,6 +44,12 @@ def serialized_publish(pub: Publisher) -> Iterator[Callable[[bytes], None]]:
     handle = pub.handle
     with handle:  # held: not destroyed meanwhile
         yield handle.publish_raw
+
+
+def now_ns(clock: Clock) -> int:
+    """clock's time [ns]: Clock.now() without the Time it builds and checks (the stage's
+    loop reads its clock several times a tick)."""
+    return clock.handle.get_now().nanoseconds
 
 
 def with_info(callback: Callable[[Any, dict], None]) -> Callable[..., None]:

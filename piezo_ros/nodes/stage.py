@@ -36,7 +36,7 @@ from piezo_ros.nodes.params import (AtomicParameterService, declare, describe,
                                     destroyed_if_refused, guard, per_joint, servo_parameters)
 from piezo_ros.nodes.params import usage as params_usage
 from piezo_ros.nodes.realtime import PARAMETER as REALTIME, scheduling
-from piezo_ros.nodes.rclpy_compat import serialized_publish
+from piezo_ros.nodes.rclpy_compat import now_ns, serialized_publish
 from piezo_ros.nodes.spin import EXECUTORS, run
 
 _DEFAULTS = StageParams()
@@ -294,13 +294,13 @@ class PiezoStageNode(Node):
         the ticks keep their phase to it whatever the monotonic clock does."""
         if not self._external_ticks or self._runner.t_ns is None:
             return None
-        now = self.get_clock().now().nanoseconds
+        now = now_ns(self.get_clock())
         return (self._runner.t_ns + self._runner.period_ns - now) * 1e-9
 
     def tick(self) -> None:
         """Advance the model to the clock and publish the new sample (the timer's callback,
         or called by the executable's loop)."""
-        self._tick_clock_ns = self.get_clock().now().nanoseconds
+        self._tick_clock_ns = now_ns(self.get_clock())
         jumps, before_ns = self._runner.servo_jumps, self._runner.t_ns
         result = self._runner.advance_to(self._tick_clock_ns)
         if result.jumped_back:

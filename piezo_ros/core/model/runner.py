@@ -27,7 +27,8 @@ class Controller(Protocol):
         """Take over from voltages u at positions x without a jump."""
 
     def step(self, x: np.ndarray) -> np.ndarray:
-        """The voltages for the next step, from the positions x now."""
+        """The voltages for the next step, from the positions x now (a new array: the
+        applied event keeps it)."""
 
     def step_ramped(self, x: np.ndarray, ramp: TargetRamp, t_ns: int) -> np.ndarray:
         """`step` with the targets (and their velocity) the ramp gives at t_ns."""
@@ -218,8 +219,10 @@ class StageRunner:
         """At a grid point in servo mode: the servo's voltages for the next step (with a
         ramp: its targets now, and their velocity for the feedforward)."""
         x = self.stage.position
-        self._apply(self.servo.step(x) if self._ramp is None else
-                    self.servo.step_ramped(x, self._ramp, self._t_ns), None)
+        u = self.servo.step(x) if self._ramp is None else \
+            self.servo.step_ramped(x, self._ramp, self._t_ns)
+        self.stage.apply(u)
+        self._applied.append(Applied(self._t_ns, u))
 
     def _apply(self, voltage: np.ndarray, joints: np.ndarray | None) -> None:
         if joints is None:
