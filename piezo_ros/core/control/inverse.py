@@ -361,9 +361,23 @@ class InverseModel:
         z = self._h.update_one(self.z.item(), u - self.u.item())
         return d * u + q * u * u - z + offset + (self._creep_held + creep_gain * u)
 
-    def reaches_one(self, _y: float, _voltage_min: float, _voltage_max: float) -> bool:
-        """Not sure without computing the range (see InverseHysteresis.reaches_one)."""
-        return False
+    def reaches_one(self, y: float, voltage_min: float, voltage_max: float) -> bool:
+        """Whether y of one Bouc-Wen joint surely takes the value y for a voltage in
+        [voltage_min, voltage_max] from here: by the slope bound the solve brackets with
+        (base - rise |z| along any increment), with a margin far above round-off; False:
+        not sure (and for other models)."""
+        if self._one is None:
+            return False
+        u = self.u.item()
+        if not voltage_min <= u <= voltage_max:
+            return False
+        d, q, offset, creep_gain, base, rise = self._one[:6]
+        z = self.z.item()
+        here = d * u + q * u * u - z + offset + (self._creep_held + creep_gain * u)
+        slope = base - rise * abs(z)
+        margin = 1e-9 * slope * (voltage_max - voltage_min)
+        return here - slope * (u - voltage_min) + margin <= y <= \
+            here + slope * (voltage_max - u) - margin
 
     def solve_one(self, y: float) -> float:
         """`solve` of one joint of a Bouc-Wen model on floats: Newton on y(u), whose
