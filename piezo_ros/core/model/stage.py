@@ -204,6 +204,11 @@ class PiezoStage:
         where the model has them (x itself where not)."""
         if self._plain_output:
             return self.x
+        if self._one:  # the same sums on floats
+            position = self.x.item() + self._offset.item()
+            if self._creep_model is not None:
+                position += sum(self.creep[0].tolist())
+            return np.array([position])
         position = self.x + self._offset
         if self._creep_model is not None:
             position += self.creep.sum(axis=1)
