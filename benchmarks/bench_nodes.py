@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from benchmarks.common import QUICK, write_table
+from benchmarks.common import OUT, QUICK, write_table
 from benchmarks.procs import Probe, cpu_seconds, rss_kib, start, stop
 from piezo_ros.core.bag.reader import recorder_losses
 from piezo_ros.nodes.spin import RCLError
@@ -125,15 +125,38 @@ SERVO_20KHZ = ('-p', 'servo:=true', '-p', 'servo_rate_hz:=20000.0', '-p',
                'target_prediction:=ramp')
 
 
+def real_twin() -> Path:
+    """The parameter file piezo_identify gives for the recording the package carries (its
+    default model), written with the tables: the twin of a real stage, as `make demo` runs
+    it."""
+    from piezo_ros.core.identify.data import read_csv
+    from piezo_ros.core.identify.models import identify
+    from piezo_ros.core.identify.report import params_yaml
+
+    repo = Path(__file__).resolve().parents[1]
+    chosen, _ = identify([read_csv(repo / 'test' / 'data' / 'real_stage_train.csv')])
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / 'real_stage_twin.yaml'
+    path.write_text(params_yaml([chosen.params], None, ['test/data/real_stage_train.csv']))
+    return path
+
+
 def timing_table() -> None:
-    cases = [(rate, ex, PRIORITY, ()) for rate in (1000.0, 2000.0, 5000.0)
-             for ex in ('events', 'single')] + [(1000.0, 'events', 0, ()),
-                                                (1000.0, 'events', PRIORITY, SERVO_20KHZ)]
+    twin = str(real_twin())
+    # the same servo on that twin, compensating the identified model
+    servo_twin = ('--params-file', twin, *SERVO_20KHZ, '-p', f'compensator_params_file:={twin}')
+    cases = [(rate, ex, PRIORITY, (), '') for rate in (1000.0, 2000.0, 5000.0)
+             for ex in ('events', 'single')] + [
+        (1000.0, 'events', 0, (), ''),
+        (1000.0, 'events', PRIORITY, SERVO_20KHZ, ' (servo 20 kHz)'),
+        (1000.0, 'events', PRIORITY, servo_twin, " (servo 20 kHz, real stage's twin)")]
     rows = []
-    for rate, ex, prio, extra in cases:
+    for rate, ex, prio, extra, label in cases:
         r = stage_timing(rate, ex, prio, *extra)
         f = r['floor']
-        if extra:  # the in-device servo at 20 kHz: ticks as the floor's, within half a core
+        if extra is servo_twin:
+            target = 'information (its identified compensator)'
+        elif extra:  # the in-device servo at 20 kHz: ticks as the floor's, within half a core
             met = r['fraction'] >= f['fraction'] - 0.001 and r['cpu'] <= 0.5
             target = ('met' if met else 'MISSED') + ' (servo at 20 kHz: CPU <= 0.5)'
         elif rate != 1000.0:
@@ -143,7 +166,7 @@ def timing_table() -> None:
         else:  # the default configuration: the targets hold against the same-window floor
             met = (r['fraction'] >= f['fraction'] - 0.001 and r['p99'] <= f['p99'] + 0.1)
             target = 'met' if met else 'MISSED'
-        rows.append([f'{rate:g}' + (' (servo 20 kHz)' if extra else ''), ex, _scheduling(prio),
+        rows.append([f'{rate:g}' + label, ex, _scheduling(prio),
                      target, r['published'],
                      f'{r["fraction"]:.4f}', f'{f["fraction"]:.4f}',
                      f'{r["p50"]:.3f}', f'{r["p99"]:.3f}', f'{f["p99"]:.3f}',
@@ -173,7 +196,9 @@ def timing_table() -> None:
                 'default configuration (events executor, SCHED_FIFO 50 where the host allows '
                 'it): a fraction of ticks >= the floor\'s - 0.001 and a period p99 <= the '
                 'floor\'s + 0.1 ms; physical time exact; the servo at 20 kHz: the same '
-                'fraction, stage CPU <= 0.5 core. The other rows are information.')
+                'fraction, stage CPU <= 0.5 core. The other rows are information; the last: '
+                'the same servo on the twin piezo_identify makes of test/data/'
+                'real_stage_train.csv, its compensator that model (real_stage_twin.yaml).')
 
 
 def latency(n: int = 200) -> list:
