@@ -215,7 +215,8 @@ class InverseModel:
     root of y(u) = d u + d_quadratic u^2 - z(u) + sum c_i(u) + sensor_offset, with z after
     the increment to u and each creep element after a step of dt_s with u held (c ->
     a c + g (1 - a) u). y increases with u between slope bounds over the voltage range, which
-    bracket the root; regula falsi (Illinois) finds it to round-off, or ArithmeticError.
+    bracket the root; regula falsi (Illinois) finds it to round-off, or ArithmeticError
+    (for one Bouc-Wen joint, Newton on floats: `solve_one`).
 
     The same interface as InverseHysteresis, which stays the classical model's (cheaper).
     """
