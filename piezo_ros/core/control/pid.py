@@ -62,6 +62,9 @@ class Pid:
         self.u = np.zeros(n)
         self.saturated = np.zeros(n, bool)
         self._one = n == 1
+        # one joint's constants as floats: its limits, and whether it slews
+        self._limits_one = (self.voltage_min.item(), self.voltage_max.item(),
+                            math.isfinite(gains.slew_v_per_s)) if n == 1 else None
 
     def track(self, u: np.ndarray, feedforward: np.ndarray | float = 0.0,
               error: np.ndarray | float = 0.0) -> None:
@@ -123,7 +126,8 @@ class Pid:
         the same voltage to the bit, at a fraction of the cost (the state stays in its
         arrays, written in place). Raises as `update`."""
         g = self.gains
-        _check_period(dt_s)
+        if not (dt_s > 0.0 and dt_s < math.inf):  # _check_period's test, inline
+            _check_period(dt_s)
         error = target - measurement
         last = self._last_measurement
         derivative = self._derivative.item()
@@ -144,8 +148,9 @@ class Pid:
             self._last_measurement = np.array([measurement])
         else:
             last[0] = measurement
-        u = min(max(raw, self.voltage_min.item()), self.voltage_max.item())
-        if math.isfinite(g.slew_v_per_s):
+        voltage_min, voltage_max, slews = self._limits_one
+        u = min(max(raw, voltage_min), voltage_max)
+        if slews:
             step = g.slew_v_per_s * dt_s
             previous = self.u.item()
             u = min(max(u, previous - step), previous + step)
