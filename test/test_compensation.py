@@ -233,22 +233,25 @@ def test_one_bouc_wen_joint_inverts_on_floats_as_among_two_in_newton_s_few_steps
     assert abs(one.output_one(one.u.item()) - two.output(two.u)[0]) <= 1e-12 * np.ptp(r)
 
 
-@pytest.mark.parametrize('p', [CREEPING, ASYMMETRIC, REAL_TWIN],
-                         ids=['creeping', 'asymmetric', 'real twin'])
-def test_a_real_stage_s_sure_reach_is_within_the_range_the_voltages_give(p):
-    """InverseModel.reaches_one (the servo's shortcut past computing the reachable range):
-    whenever it says a target is surely reached, y at the voltage limits brackets it; and
-    it says so for a good share of the targets inside (the bound is looser where z's
-    rates differ more), so that the shortcut is taken."""
-    inverse = InverseModel([p], 5e-5, LOW, HIGH)
+@pytest.mark.parametrize('make, low', [
+    (lambda: InverseHysteresis([StageParams()]), -30.0),
+    *((lambda p=p: InverseModel([p], 5e-5, LOW, HIGH), -150.0)
+      for p in (CREEPING, ASYMMETRIC, REAL_TWIN))],
+    ids=['paper', 'creeping', 'asymmetric', 'real twin'])
+def test_a_sure_reach_is_within_the_range_the_voltages_give(make, low):
+    """reaches_one (the servo's shortcut past computing the reachable range) of one joint:
+    whenever it says a target is surely reached, the output at the voltage limits
+    brackets it; and it says so for a good share of the targets inside (the bound is
+    looser where z's rates differ more), so that the shortcut is taken."""
+    inverse = make()
     rng = np.random.default_rng(11)
     sure = inside = 0
     for _ in range(3000):
-        inverse.apply_one(float(np.clip(inverse.u.item() + rng.normal(0.0, 20.0), -150.0,
+        inverse.apply_one(float(np.clip(inverse.u.item() + rng.normal(0.0, 20.0), low,
                                         150.0)))
-        lo, hi = inverse.output_one(-150.0), inverse.output_one(150.0)
+        lo, hi = inverse.output_one(low), inverse.output_one(150.0)
         y = rng.uniform(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
-        if inverse.reaches_one(y, -150.0, 150.0):
+        if inverse.reaches_one(y, low, 150.0):
             sure += 1
             assert lo <= y <= hi
         inside += lo <= y <= hi

@@ -384,26 +384,6 @@ def test_the_inverse_s_float_path_is_its_array_path_within_a_few_ulp():
         two.apply(both)
 
 
-def test_the_inverse_s_sure_reach_is_within_the_range_the_voltages_give():
-    """`reaches_one` (the servo's shortcut past computing the reachable range): whenever it
-    says a target is surely reached, d u - z(u) at the voltage limits brackets it; and it
-    says so for most targets inside, so that the shortcut is taken."""
-    p = StageParams()
-    inverse = InverseHysteresis([p])
-    rng = np.random.default_rng(11)
-    sure = inside = 0
-    for _ in range(3000):
-        inverse.apply_one(float(np.clip(inverse.u.item() + rng.normal(0.0, 20.0), -30.0,
-                                        150.0)))
-        lo, hi = inverse.output_one(-30.0), inverse.output_one(150.0)
-        y = rng.uniform(lo - 5e-6, hi + 5e-6)
-        if inverse.reaches_one(y, -30.0, 150.0):
-            sure += 1
-            assert lo <= y <= hi
-        inside += lo <= y <= hi
-    assert sure > 0.5 * inside
-
-
 def test_a_one_joint_ramp_is_the_arrays_ramp():
     """TargetRamp.at_one on floats: the arrays' arithmetic (at, velocity), to the bit
     (integer nanoseconds and one multiply-add)."""

@@ -11,7 +11,7 @@ bisection finds it to round-off, joint by joint and vectorised over joints.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -20,6 +20,56 @@ from piezo_ros.core.model.params import ParameterError, StageParams, finite
 from piezo_ros.core.model.stage import bouc_wen
 
 MAX_ITERATIONS = 200  # bisection alone halves the bracket 200 times: far past round-off
+
+
+def bouc_wen_root(update: Callable[[float, float], float], u_prev: float, z_prev: float,
+                  target: float, linear: float, quadratic: float, alpha_d: float,
+                  c_towards: float, c_away: float, slope_min: float, slope_max: float,
+                  tolerance: float) -> tuple[float, int]:
+    """The voltage u with linear u + quadratic u^2 - z(u) = target, z(u) = update(z_prev,
+    u - u_prev) (eq 12 from the present state), and the iterations it took.
+
+    The map's slope, linear + 2 quadratic u - dz/du with dz/du = alpha d - c s z at the new
+    z (c by the branch: c_towards while s z < 0), lies in [slope_min, slope_max] along the
+    increment, which brackets the root. Newton from the tangent at u_prev, bisected where a
+    step would leave the bracket, until a step is within tolerance (1 + |u|) or the
+    residual is 0.
+
+    Raises:
+        ArithmeticError: If that takes more than MAX_ITERATIONS (never for valid input).
+    """
+    gap = target - (linear * u_prev + quadratic * u_prev * u_prev - z_prev)
+    near, far = u_prev + gap / slope_max, u_prev + gap / slope_min
+    lo, hi = min(near, far), max(near, far)
+    y_branch = z_prev if gap > 0.0 else -z_prev if gap < 0.0 else 0.0  # s z
+    slope = linear + 2.0 * quadratic * u_prev - (
+        alpha_d - (c_towards if y_branch < 0.0 else c_away) * y_branch)
+    u = min(max(u_prev + gap / slope, lo), hi) if slope > 0.0 else near
+    for i in range(1, MAX_ITERATIONS + 1):
+        z_new = update(z_prev, u - u_prev)
+        g = (linear * u + quadratic * u * u - z_new) - target
+        if g == 0.0:  # exactly there: keep it
+            return u, i
+        if g < 0.0:
+            lo = u
+        else:
+            hi = u
+        y_branch = z_new if u > u_prev else -z_new if u < u_prev else 0.0
+        slope = linear + 2.0 * quadratic * u - (
+            alpha_d - (c_towards if y_branch < 0.0 else c_away) * y_branch)
+        close = tolerance * (1.0 + abs(u))
+        if slope > 0.0:
+            newton = u - g / slope
+            if abs(newton - u) <= close:  # on the map's own slope: the root is that close
+                return newton, i
+        else:  # round-off: a step as the steepest slope would take it
+            newton = u - g / slope_max
+        nxt = newton if lo < newton < hi else 0.5 * (lo + hi)
+        if abs(nxt - u) <= close:
+            return nxt, i
+        u = nxt
+    raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} iterations '
+                          f'(residual {abs(g):.3g} m)')
 
 
 def monotonicity(p: StageParams) -> float:
@@ -59,8 +109,10 @@ class InverseHysteresis:
         self._ad = np.array([p.alpha * p.d for p in joints])
         self._slope_min = self._d * (1.0 - np.array([monotonicity(p) for p in joints]))
         self._tolerance = tolerance  # relative to 1 + |u|: a few ulps, round-off
-        self._one = (joints[0].d, joints[0].alpha * joints[0].d, joints[0].beta,
-                     joints[0].gamma, float(self._slope_min[0])) if len(joints) == 1 else None
+        first = joints[0]
+        self._one = (first.d, first.alpha * first.d, first.beta - first.gamma,
+                     first.beta + first.gamma, float(self._slope_min[0])) \
+            if len(joints) == 1 else None
         self.u = np.zeros(len(joints))
         self.z = np.zeros(len(joints))
         self.iterations = 0  # the most any step took so far
@@ -123,10 +175,12 @@ class InverseHysteresis:
             s = np.sign(u - self.u)
             slope = self._d - (self._ad - self._beta * s * z_new - self._gamma * np.abs(z_new))
             newton = u - g / np.where(slope > 0.0, slope, self._d)
+            close = self._tolerance * (1.0 + np.abs(u))
+            near_root = (slope > 0.0) & (np.abs(newton - u) <= close)  # as bouc_wen_root
             inside = (newton > lo) & (newton < hi)
             root = g == 0.0  # exactly there: keep it
-            nxt = np.where(root, u, np.where(inside, newton, 0.5 * (lo + hi)))
-            done = root | (np.abs(nxt - u) <= self._tolerance * (1.0 + np.abs(u)))
+            nxt = np.where(root, u, np.where(near_root | inside, newton, 0.5 * (lo + hi)))
+            done = root | near_root | (np.abs(nxt - u) <= close)
             u = nxt
             if np.all(done):
                 break
@@ -137,38 +191,14 @@ class InverseHysteresis:
         return u
 
     def solve_one(self, y: float) -> float:
-        """`solve` for a one-joint inverse, step for step on floats (with the arrays' closed
-        form, as the stage's one-joint update)."""
-        d, ad, beta, gamma, slope_min = self._one
-        finite(y, "the inverse's targets")
-        u_prev, z_prev = self.u.item(), self.z.item()
-        gap = y - (d * u_prev - z_prev)
-        near, far = u_prev + gap / d, u_prev + gap / slope_min
-        lo, hi = min(near, far), max(near, far)
-        # from the tangent at u_prev on the branch the gap goes along, inside the bracket
-        s = math.copysign(1.0, gap) if gap else 0.0
-        slope = d - (ad - beta * s * z_prev - gamma * abs(z_prev))
-        u = min(max(u_prev + gap / slope, lo), hi) if slope > 0.0 else near
-        for i in range(1, MAX_ITERATIONS + 1):
-            z_new = self._model.update_one(z_prev, u - u_prev)
-            g = (d * u - z_new) - y
-            if g == 0.0:  # exactly there: keep it
-                self.iterations = max(self.iterations, i)
-                return u
-            if g < 0.0:
-                lo = u
-            else:
-                hi = u
-            s = math.copysign(1.0, u - u_prev) if u != u_prev else 0.0
-            slope = d - (ad - beta * s * z_new - gamma * abs(z_new))
-            newton = u - g / (slope if slope > 0.0 else d)
-            nxt = newton if lo < newton < hi else 0.5 * (lo + hi)
-            if abs(nxt - u) <= self._tolerance * (1.0 + abs(u)):
-                self.iterations = max(self.iterations, i)
-                return nxt
-            u = nxt
-        raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
-                              f'iterations (residual {abs(g):.3g} m)')
+        """`solve` for a one-joint inverse on floats (`bouc_wen_root`, with the arrays'
+        closed form of eq 12, as the stage's one-joint update)."""
+        d, alpha_d, c_towards, c_away, slope_min = self._one
+        u, i = bouc_wen_root(self._model.update_one, self.u.item(), self.z.item(),
+                             finite(y, "the inverse's targets"), d, 0.0, alpha_d, c_towards,
+                             c_away, slope_min, d, self._tolerance)
+        self.iterations = max(self.iterations, i)
+        return u
 
     def apply(self, u: np.ndarray) -> None:
         """Move the compensator's state with the voltages actually applied."""
@@ -388,43 +418,14 @@ class InverseModel:
         if self._one is None:
             return float(self.solve(np.array([y]))[0])
         d, q, offset, creep_gain, base, rise, top, alpha_d, c_towards, c_away = self._one
-        finite(y, "the inverse's targets")
-        update, u_prev, z_prev = self._h.update_one, self.u.item(), self.z.item()
-        y_held = y - offset - self._creep_held  # what d u + q u^2 + creep_gain u - z is to be
-        linear = d + creep_gain
-        gap = y_held - (linear * u_prev + q * u_prev * u_prev - z_prev)
-        a, b = u_prev + gap / top, u_prev + gap / (base - rise * abs(z_prev))
-        lo, hi = min(a, b), max(a, b)
-        # from the tangent at u_prev on the branch the gap goes along, inside the bracket
-        y_branch = z_prev if gap > 0.0 else -z_prev if gap < 0.0 else 0.0  # s z
-        slope = linear + 2.0 * q * u_prev - (
-            alpha_d - (c_towards if y_branch < 0.0 else c_away) * y_branch)
-        u = min(max(u_prev + gap / slope, lo), hi) if slope > 0.0 else a
-        for i in range(1, MAX_ITERATIONS + 1):
-            z_new = update(z_prev, u - u_prev)
-            g = (linear * u + q * u * u - z_new) - y_held
-            if g == 0.0:  # exactly there: keep it
-                self.iterations = max(self.iterations, i)
-                return u
-            if g < 0.0:
-                lo = u
-            else:
-                hi = u
-            y_branch = z_new if u > u_prev else -z_new if u < u_prev else 0.0
-            slope = linear + 2.0 * q * u - (
-                alpha_d - (c_towards if y_branch < 0.0 else c_away) * y_branch)
-            newton = u - g / (slope if slope > 0.0 else top)
-            close = self._tolerance * (1.0 + abs(u))
-            if slope > 0.0 and abs(newton - u) <= close:  # y's own slope: u is that close
-                self.iterations = max(self.iterations, i)
-                return newton
-            nxt = newton if lo < newton < hi else 0.5 * (lo + hi)
-            if abs(nxt - u) <= close:
-                self.iterations = max(self.iterations, i)
-                return nxt
-            u = nxt
-        raise ArithmeticError(f'the inverse did not converge in {MAX_ITERATIONS} '
-                              f'iterations (residual {abs(g):.3g} m)')
+        z_prev = self.z.item()
+        # what d u + q u^2 + creep_gain u - z is to be
+        held = finite(y, "the inverse's targets") - offset - self._creep_held
+        u, i = bouc_wen_root(self._h.update_one, self.u.item(), z_prev, held, d + creep_gain, q,
+                             alpha_d, c_towards, c_away, base - rise * abs(z_prev), top,
+                             self._tolerance)
+        self.iterations = max(self.iterations, i)
+        return u
 
     def apply_one(self, u: float) -> None:
         """`apply` of one joint, on floats (its arrays written in place)."""
