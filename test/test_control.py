@@ -372,7 +372,8 @@ def test_the_pid_s_float_path_is_its_array_path_for_one_joint():
 def test_the_inverse_s_float_path_is_its_array_path_within_a_few_ulp():
     """`InverseHysteresis.solve_one` (floats, math's expm1) against `solve` on two joints
     (numpy's, which may differ in the last bit): the same voltages within a few ulp of the
-    range along a path with reversals."""
+    range along a path with reversals, each in Newton's few steps on either path (none
+    dithering at round-off)."""
     p = StageParams()
     one, two = InverseHysteresis([p]), InverseHysteresis([p, p])
     targets = 50e-6 * np.abs(np.sin(np.linspace(0.0, 7.0, 2000))) ** 1.3
@@ -382,6 +383,7 @@ def test_the_inverse_s_float_path_is_its_array_path_within_a_few_ulp():
         assert abs(both[0] - u) <= 8 * np.finfo(float).eps * 150.0, (y, u, both)
         one.apply_one(u)
         two.apply(both)
+    assert one.iterations <= 5 and two.iterations <= 5
 
 
 def test_a_one_joint_ramp_is_the_arrays_ramp():
