@@ -52,13 +52,19 @@ def forward(p: StageParams, u: np.ndarray) -> np.ndarray:
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2 ** 31))
 def test_the_inverse_of_plays_with_creep_is_exact(seed):
-    """forward(inverse(r)) = r to 1e-12 of range along a random feasible path."""
+    """forward(inverse(r)) = r to 1e-12 of range along a random feasible path; each step
+    in closed form on the pieces between the stops' ends (at most one piece per stop, and
+    the last), and the output on floats that of the arrays."""
     rng = np.random.default_rng(seed)
     r = 2e-6 + np.cumsum(rng.normal(0.0, 1.5e-6, 300))
     inverse = InverseModel([PLAYS], DT, LOW, HIGH)
     u = inverse.path(r)
     assert np.all((u > LOW) & (u < HIGH))
     assert np.max(np.abs(forward(PLAYS, u) - r)) <= 1e-12 * max(np.ptp(r), 1e-6)
+    assert inverse.iterations <= len(PLAYS.pi_thresholds) + 1
+    for volts in (-150.0, u[-1] - 3.0, u[-1] + 20.0, 150.0):
+        assert inverse.output_one(volts) == pytest.approx(
+            inverse.output(np.array([volts]))[0], rel=1e-12, abs=1e-18)
 
 
 def test_the_inverse_of_a_creeping_bouc_wen_is_exact():

@@ -294,19 +294,23 @@ class InverseModel:
                     'has no unique inverse')
         self._tolerance = tolerance
         self.iterations = 0
-        # one joint of a Bouc-Wen model: on floats. Over a step with u held the creep
-        # elements add sum(c a) + u sum(g (1 - a)) (a = exp(-dt_s / tau)): linear in u
-        self._one = None
+        # one joint: on floats (_one for Bouc-Wen, _stops for the stops). Over a step with
+        # u held the creep elements add sum(c a) + u sum(g (1 - a)) (a = exp(-dt_s / tau)):
+        # linear in u
+        self._one = self._stops = None
         self._decay = None if self._creep is None else \
             np.exp(-dt_s / self._creep.time_constants_s[0])
-        if len(joints) == 1 and isinstance(self._h, BoucWen):
-            creep_gain = 0.0 if self._creep is None else \
-                float(np.dot(self._creep.gains[0], 1.0 - self._decay))
-            h = self._h
+        creep_gain = 0.0 if self._creep is None else \
+            float(np.dot(self._creep.gains[0], 1.0 - self._decay))
+        h = self._h
+        if len(joints) == 1 and isinstance(h, BoucWen):
             self._one = (float(self._d[0]), float(self._q[0]), float(self._offset[0]),
                          creep_gain, float(self._base[0]), float(self._rise[0]),
                          float(self._top[0]), float(h.alpha_d[0]), float(h.c_towards[0]),
                          float(h.c_away[0]))
+        elif len(joints) == 1:
+            self._stops = (float(self._d[0]) + creep_gain, float(self._q[0]),
+                           float(self._offset[0]), h.thresholds.tolist(), h.weights[0].tolist())
         self.reset()
 
     def reset(self, u: np.ndarray | None = None, z: np.ndarray | None = None) -> None:
@@ -319,8 +323,8 @@ class InverseModel:
     def _held(self) -> None:
         """What the creep elements keep of their state over a step, sum(c a), for the
         one-joint path (0 without creep)."""
-        self._creep_held = 0.0 if self.c is None or self._one is None else \
-            float(np.dot(self.c[0], self._decay))
+        self._creep_held = 0.0 if self.c is None or (self._one is None and self._stops is None) \
+            else float(np.dot(self.c[0], self._decay))
 
     def output(self, u: np.ndarray) -> np.ndarray:
         """y if the voltage went from the current one to u (and were held for a step)."""
@@ -343,7 +347,7 @@ class InverseModel:
         y = np.asarray(y, float)
         if not np.isfinite(y).all():
             raise ParameterError(f"the inverse's targets must be finite, got {y.tolist()}")
-        if self._one is not None and y.size == 1:
+        if (self._one is not None or self._stops is not None) and y.size == 1:
             return np.array([self.solve_one(y.item())])
         y = np.broadcast_to(y, self._d.shape)
         gap = y - self.output(self.u)
@@ -386,6 +390,12 @@ class InverseModel:
 
     def output_one(self, u: float) -> float:
         """`output` of one joint, on floats."""
+        if self._stops is not None:
+            linear, q, offset, thresholds, weights = self._stops
+            du = u - self.u.item()
+            z = math.fsum(w * min(max(e + du, -r), r) for e, r, w in zip(
+                self.z[0].tolist(), thresholds, weights))
+            return linear * u + q * u * u - z + offset + self._creep_held
         if self._one is None:
             return float(self.output(np.array([u]))[0])
         d, q, offset, creep_gain, *_ = self._one
@@ -415,6 +425,8 @@ class InverseModel:
         slope is d + 2 d_quadratic u + the creep's gain - dz/du (eq 12: alpha d - c s z at
         the new z, c by the branch), bracketed by the slope bounds and bisected where a
         step would leave the bracket; to round-off, or ArithmeticError."""
+        if self._stops is not None:
+            return self._solve_stops(y)
         if self._one is None:
             return float(self.solve(np.array([y]))[0])
         d, q, offset, creep_gain, base, rise, top, alpha_d, c_towards, c_away = self._one
@@ -427,13 +439,55 @@ class InverseModel:
         self.iterations = max(self.iterations, i)
         return u
 
+    def _solve_stops(self, y: float) -> float:
+        """`solve` of one joint of stops, on floats and exact: along the increment each stop
+        moves with u until it saturates, so y is a quadratic in u between those voltages;
+        the root is on the first piece where y passes the target, in closed form."""
+        linear, q, offset, thresholds, weights = self._stops
+        held = finite(y, "the inverse's targets") - offset - self._creep_held
+        u = self.u.item()
+        stops = self.z[0].tolist()
+        g = linear * u + q * u * u - math.fsum(w * e for e, w in zip(stops, weights)) - held
+        if g == 0.0:
+            return u
+        sign = 1.0 if g < 0.0 else -1.0  # the way u goes: y increases with u
+        # each stop's travel to its end that way, and its weight: it moves until then
+        ends = sorted((r - sign * e, w) for e, r, w in zip(stops, thresholds, weights))
+        moving = math.fsum(weights)  # the weight of the stops still moving
+        travelled, pieces = 0.0, 0
+        for end, w in [*ends, (math.inf, 0.0)]:
+            if end <= travelled:  # at its end already (or with the one before)
+                moving -= w
+                continue
+            pieces += 1
+            # on this piece g(u + sign t) = g + slope t + q t^2, slope = g'(u) along sign
+            slope = sign * (linear + 2.0 * q * u - moving)
+            length = end - travelled
+            after = g + slope * length + q * length * length
+            if end == math.inf or (after >= 0.0 if sign > 0.0 else after <= 0.0):
+                # the smaller root of q t^2 + slope t + g (a stable form; linear at q = 0)
+                root = math.sqrt(max(slope * slope - 4.0 * q * g, 0.0))
+                t = -2.0 * g / (slope + math.copysign(root, slope))
+                self.iterations = max(self.iterations, pieces)
+                return u + sign * min(max(t, 0.0), length)
+            u += sign * length
+            g = after
+            travelled = end
+            moving -= w
+        raise ArithmeticError('the inverse found no root')  # the last piece never ends
+
     def apply_one(self, u: float) -> None:
         """`apply` of one joint, on floats (its arrays written in place)."""
-        if self._one is None:
+        if self._one is None and self._stops is None:
             self.apply(np.array([u]))
             return
         du = finite(u, "the inverse's voltages") - self.u.item()
-        self.z[0] = self._h.update_one(self.z.item(), du)
+        if self._stops is not None:  # each stop moved and clipped, as update does
+            row = self.z[0]
+            for i, (e, r) in enumerate(zip(row.tolist(), self._stops[3])):
+                row[i] = min(max(e + du, -r), r)
+        else:
+            self.z[0] = self._h.update_one(self.z.item(), du)
         if self.c is not None:
             self._creep.advance(self.c, np.array([u]), self._dt_s)
         self.u[0] = u
