@@ -83,6 +83,26 @@ def test_the_stage_steps_each_model_as_its_held_ode(name):
 
 
 @pytest.mark.parametrize('name', MODELS)
+def test_one_joint_steps_on_floats_as_that_joint_among_two(name):
+    """A one-joint stage runs on floats (its stops too), two joints on arrays: the same
+    positions and states to round-off, through apply, advance, advance_by and step."""
+    p = MODELS[name]
+    one, two = PiezoStage(p, 1e-4), PiezoStage([p, p.with_values(d=2.0e-6)], 1e-4)
+    tk, uk = knots(7)
+    for k, value in enumerate(np.interp(np.arange(0.0, 1.2, 1e-3), tk, uk)):
+        if k % 3 == 0:
+            one.step(value)
+            two.step(np.array([value, 0.0]))
+        else:
+            one.apply(value)
+            two.apply(np.array([value, 0.0]))
+            one.advance_by(3.7e-4)
+            two.advance_by(3.7e-4)
+        assert one.position[0] == pytest.approx(two.position[0], rel=1e-12, abs=1e-18), k
+        assert np.allclose(one.z[0], two.z[0], rtol=1e-12, atol=1e-18), k
+
+
+@pytest.mark.parametrize('name', MODELS)
 def test_one_long_step_equals_many_short_ones(name):
     """advance(n), advance_by(n dt) and n single steps: the same state, to round-off."""
     p = MODELS[name]

@@ -252,7 +252,7 @@ class PiezoStage:
             self._kd, self._k, self._f, self._kq = k * d, k, f, k * q
             self._has_f, self._has_q = bool(self._f.any()), bool(self._kq.any())
             bouc_wen_model = isinstance(hysteresis, BoucWen)
-            self._one = len(joints) == 1 and bouc_wen_model
+            self._one = len(joints) == 1  # on floats (`_move_one`)
             self._kd1, self._k1, self._f1, self._kq1 = (
                 float(a[0]) for a in (self._kd, self._k, self._f, self._kq))
             self._zohs = JointZoh(m, b, k)
@@ -260,6 +260,9 @@ class PiezoStage:
             if previous is not None and previous.rest().shape != hysteresis.rest().shape:
                 self.z = hysteresis.rest()
             self._update_one = hysteresis.update_one if bouc_wen_model else None
+            # one joint of stops: their thresholds and weights, as floats
+            self._stops_one = None if bouc_wen_model or len(joints) > 1 else (
+                hysteresis.thresholds.tolist(), hysteresis.weights[0].tolist())
             self._creep_model = Creep(joints) if any(p.creep_gains for p in joints) else None
             self._elements = 0 if self._creep_model is None else self._creep_model.gains.shape[1]
             if hasattr(self, 'creep') and self.creep.shape != (len(joints), self._elements):
@@ -333,10 +336,30 @@ class PiezoStage:
                                  f'{duration_s!r}')
 
     def _apply_one(self, u: float) -> float:
-        """`apply` of one joint on floats; returns the new z."""
-        z = self._update_one(self.z.item(), u - self.u.item())
-        self.z[0], self.u[0] = z, u
+        """`apply` of one joint on floats; returns the new hysteresis output."""
+        z = self._move_one(u)
+        self.u[0] = u
         return z
+
+    def _move_one(self, u: float) -> float:
+        """One joint's hysteresis state moved, in place, from the held voltage to u, on
+        floats (eq 12's closed form, or each stop moved and clipped); returns its output."""
+        du = u - self.u.item()
+        if self._stops_one is None:
+            z = self._update_one(self.z.item(), du)
+            self.z[0] = z
+            return z
+        thresholds, weights = self._stops_one
+        row = self.z[0]
+        moved = [min(max(e + du, -r), r) for e, r in zip(row.tolist(), thresholds)]
+        row[:] = moved
+        return math.fsum(w * e for w, e in zip(weights, moved))
+
+    def _output_one(self) -> float:
+        """One joint's hysteresis output z [m], on floats."""
+        if self._stops_one is None:
+            return self.z.item()
+        return math.fsum(w * e for w, e in zip(self._stops_one[1], self.z[0].tolist()))
 
     def _advance_one(self, c: Zoh, u: float, z: float) -> None:
         """`advance` of one joint on floats, with u and z as they are held."""
@@ -352,7 +375,7 @@ class PiezoStage:
         if self._creep_model is not None:
             self._creep_model.advance(self.creep, self.u, duration_s)
         if self._one:  # one joint: plain floats, cheaper than numpy on 1-element arrays
-            self._advance_one(c, self.u.item(), self.z.item())
+            self._advance_one(c, self.u.item(), self._output_one())
             return
         if self._kernels is not None:
             self._kernels.held_step(self.x, self.v, self.u, self.z, self._kd, self._kq,
@@ -408,8 +431,8 @@ class PiezoStage:
         if self._one:
             value = _one_value(u)
             if value is not None:  # one joint: both on floats, u and z not read back
-                z = self._update_one(self.z.item(), finite(value, 'voltages') - self.u.item())
-                self.z[0], self.u[0] = z, value
+                z = self._move_one(finite(value, 'voltages'))
+                self.u[0] = value
                 if self._creep_model is not None:
                     self._creep_model.advance(self.creep, self.u, self._dt)
                 self._advance_one(self._zoh, value, z)
