@@ -482,10 +482,8 @@ class InverseModel:
             self.apply(np.array([u]))
             return
         du = finite(u, "the inverse's voltages") - self.u.item()
-        if self._stops is not None:  # each stop moved and clipped, as update does
-            row = self.z[0]
-            for i, (e, r) in enumerate(zip(row.tolist(), self._stops[3])):
-                row[i] = min(max(e + du, -r), r)
+        if self._stops is not None:
+            self.z[0] = self._h.moved_one(self.z[0].tolist(), du)
         else:
             self.z[0] = self._h.update_one(self.z.item(), du)
         if self.c is not None:

@@ -199,6 +199,11 @@ class PrandtlIshlinskii:
     def __init__(self, thresholds: Sequence[float], weights: np.ndarray) -> None:
         self.thresholds = np.asarray(thresholds, float)
         self.weights = np.atleast_2d(np.asarray(weights, float))
+        self._thresholds = self.thresholds.tolist()
+
+    def moved_one(self, stops: list[float], du: float) -> list[float]:
+        """One joint's stops after the voltage changes by du, on floats (as `update`)."""
+        return [min(max(e + du, -r), r) for e, r in zip(stops, self._thresholds)]
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.weights.shape)
