@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from piezo_ros.core import PiezoStage, StageParams
 from piezo_ros.core.control import PidGains
@@ -262,3 +262,47 @@ def test_a_sure_reach_is_within_the_range_the_voltages_give(make, low):
             assert lo <= y <= hi
         inside += lo <= y <= hi
     assert sure > 0.4 * inside
+
+
+@st.composite
+def creeping_bouc_wen(draw) -> StageParams:
+    """A real stage's Bouc-Wen model with creep, a quadratic term and an offset, one with
+    a unique inverse over the voltage range."""
+    d = draw(st.floats(2e-7, 3e-6))
+    beta = draw(st.floats(1e-5, 0.05))
+    p = StageParams(d=d, alpha=draw(st.floats(0.0, 0.95)), beta=beta,
+                    gamma=draw(st.floats(-beta, beta)),
+                    d_quadratic=draw(st.floats(-2e-3, 2e-3)) * d / 150.0,
+                    sensor_offset=draw(st.floats(-1e-6, 1e-6)),
+                    creep_gains=(draw(st.floats(-0.05, 0.2)) * d,),
+                    creep_time_constants_s=(draw(st.floats(1e-3, 2.0)),))
+    try:
+        InverseModel([p], 5e-5, LOW, HIGH)
+    except ParameterError:
+        assume(False)
+    return p
+
+
+@settings(max_examples=60, deadline=None)
+@given(creeping_bouc_wen(), st.integers(0, 2 ** 31))
+def test_a_creeping_bouc_wen_joint_inverts_to_round_off_on_any_path(p, seed):
+    """The one-joint solve on floats against the model's own output (eq 12's closed form and
+    the creep's recurrence, on arrays): each voltage puts the output on its target to 1e-12
+    of the path's range, along random feasible paths with reversals, holds and jumps."""
+    rng = np.random.default_rng(seed)
+    steps = rng.normal(0.0, 2.0, 400) * (rng.random(400) < 0.8) + 25.0 * (
+        rng.random(400) < 0.02) * rng.choice([-1.0, 1.0], 400)
+    volts = np.clip(20.0 + np.cumsum(steps), -140.0, 140.0)
+    follower = InverseModel([p], 5e-5, LOW, HIGH)
+    r = []
+    for v in volts:  # a feasible path: what the model gives along these voltages
+        r.append(follower.output(np.array([v]))[0])
+        follower.apply(np.array([v]))
+    r = np.array(r)
+    inverse = InverseModel([p], 5e-5, LOW, HIGH)
+    worst = 0.0
+    for target in r:
+        u = inverse.solve_one(float(target))
+        worst = max(worst, abs(inverse.output(np.array([u]))[0] - target))
+        inverse.apply_one(u)
+    assert worst <= 1e-12 * max(np.ptp(r), 1e-9)
