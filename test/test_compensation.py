@@ -283,12 +283,36 @@ def creeping_bouc_wen(draw) -> StageParams:
     return p
 
 
-@settings(max_examples=60, deadline=None)
-@given(creeping_bouc_wen(), st.integers(0, 2 ** 31))
-def test_a_creeping_bouc_wen_joint_inverts_to_round_off_on_any_path(p, seed):
-    """The one-joint solve on floats against the model's own output (eq 12's closed form and
-    the creep's recurrence, on arrays): each voltage puts the output on its target to 1e-12
-    of the path's range, along random feasible paths with reversals, holds and jumps."""
+@st.composite
+def creeping_stops(draw) -> StageParams:
+    """A real stage's Prandtl-Ishlinskii model with creep, a quadratic term and an offset,
+    one with a unique inverse over the voltage range."""
+    d = draw(st.floats(2e-7, 3e-6))
+    n = draw(st.integers(1, 6))
+    thresholds = sorted(set(draw(st.lists(st.floats(0.5, 120.0), min_size=n, max_size=n))))
+    shares = draw(st.lists(st.floats(0.0, 1.0), min_size=len(thresholds),
+                           max_size=len(thresholds)))
+    total = draw(st.floats(0.0, 0.9))
+    weights = tuple(total * d * w / max(sum(shares), 1e-9) for w in shares)
+    p = StageParams(d=d, hysteresis='prandtl_ishlinskii', pi_thresholds=tuple(thresholds),
+                    pi_weights=weights, d_quadratic=draw(st.floats(-2e-3, 2e-3)) * d / 150.0,
+                    sensor_offset=draw(st.floats(-1e-6, 1e-6)),
+                    creep_gains=(draw(st.floats(-0.05, 0.2)) * d,),
+                    creep_time_constants_s=(draw(st.floats(1e-3, 2.0)),))
+    try:
+        InverseModel([p], 5e-5, LOW, HIGH)
+    except ParameterError:
+        assume(False)
+    return p
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.one_of(creeping_bouc_wen(), creeping_stops()), st.integers(0, 2 ** 31))
+def test_a_real_stage_joint_inverts_to_round_off_on_any_path(p, seed):
+    """The one-joint solve on floats (Newton for Bouc-Wen, the pieces for stops) against
+    the model's own output (eq 12's closed form or the stops, and the creep's recurrence,
+    on arrays): each voltage puts the output on its target to 1e-12 of the path's range,
+    along random feasible paths with reversals, holds and jumps."""
     rng = np.random.default_rng(seed)
     steps = rng.normal(0.0, 2.0, 400) * (rng.random(400) < 0.8) + 25.0 * (
         rng.random(400) < 0.02) * rng.choice([-1.0, 1.0], 400)
