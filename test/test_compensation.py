@@ -264,18 +264,13 @@ def test_a_sure_reach_is_within_the_range_the_voltages_give(make, low):
     assert sure > 0.4 * inside
 
 
-@st.composite
-def creeping_bouc_wen(draw) -> StageParams:
-    """A real stage's Bouc-Wen model with creep, a quadratic term and an offset, one with
-    a unique inverse over the voltage range."""
-    d = draw(st.floats(2e-7, 3e-6))
-    beta = draw(st.floats(1e-5, 0.05))
-    p = StageParams(d=d, alpha=draw(st.floats(0.0, 0.95)), beta=beta,
-                    gamma=draw(st.floats(-beta, beta)),
-                    d_quadratic=draw(st.floats(-2e-3, 2e-3)) * d / 150.0,
+def _real_stage(draw, d: float, **hysteresis) -> StageParams:
+    """That hysteresis with a real stage's creep, quadratic term and offset, if the model
+    has a unique inverse over the voltage range (else the example is dropped)."""
+    p = StageParams(d=d, d_quadratic=draw(st.floats(-2e-3, 2e-3)) * d / 150.0,
                     sensor_offset=draw(st.floats(-1e-6, 1e-6)),
                     creep_gains=(draw(st.floats(-0.05, 0.2)) * d,),
-                    creep_time_constants_s=(draw(st.floats(1e-3, 2.0)),))
+                    creep_time_constants_s=(draw(st.floats(1e-3, 2.0)),), **hysteresis)
     try:
         InverseModel([p], 5e-5, LOW, HIGH)
     except ParameterError:
@@ -284,26 +279,25 @@ def creeping_bouc_wen(draw) -> StageParams:
 
 
 @st.composite
+def creeping_bouc_wen(draw) -> StageParams:
+    """A real stage's Bouc-Wen model."""
+    beta = draw(st.floats(1e-5, 0.05))
+    return _real_stage(draw, draw(st.floats(2e-7, 3e-6)), alpha=draw(st.floats(0.0, 0.95)),
+                       beta=beta, gamma=draw(st.floats(-beta, beta)))
+
+
+@st.composite
 def creeping_stops(draw) -> StageParams:
-    """A real stage's Prandtl-Ishlinskii model with creep, a quadratic term and an offset,
-    one with a unique inverse over the voltage range."""
+    """A real stage's Prandtl-Ishlinskii model (up to six stops)."""
     d = draw(st.floats(2e-7, 3e-6))
     n = draw(st.integers(1, 6))
     thresholds = sorted(set(draw(st.lists(st.floats(0.5, 120.0), min_size=n, max_size=n))))
     shares = draw(st.lists(st.floats(0.0, 1.0), min_size=len(thresholds),
                            max_size=len(thresholds)))
     total = draw(st.floats(0.0, 0.9))
-    weights = tuple(total * d * w / max(sum(shares), 1e-9) for w in shares)
-    p = StageParams(d=d, hysteresis='prandtl_ishlinskii', pi_thresholds=tuple(thresholds),
-                    pi_weights=weights, d_quadratic=draw(st.floats(-2e-3, 2e-3)) * d / 150.0,
-                    sensor_offset=draw(st.floats(-1e-6, 1e-6)),
-                    creep_gains=(draw(st.floats(-0.05, 0.2)) * d,),
-                    creep_time_constants_s=(draw(st.floats(1e-3, 2.0)),))
-    try:
-        InverseModel([p], 5e-5, LOW, HIGH)
-    except ParameterError:
-        assume(False)
-    return p
+    return _real_stage(draw, d, hysteresis='prandtl_ishlinskii',
+                       pi_thresholds=tuple(thresholds),
+                       pi_weights=tuple(total * d * w / max(sum(shares), 1e-9) for w in shares))
 
 
 @settings(max_examples=80, deadline=None)
