@@ -246,7 +246,7 @@ class InverseModel:
     the increment to u and each creep element after a step of dt_s with u held (c ->
     a c + g (1 - a) u). y increases with u between slope bounds over the voltage range, which
     bracket the root; regula falsi (Illinois) finds it to round-off, or ArithmeticError
-    (for one Bouc-Wen joint, Newton on floats: `solve_one`).
+    (one joint on floats, `solve_one`: Newton for Bouc-Wen, piece by piece for stops).
 
     The same interface as InverseHysteresis, which stays the classical model's (cheaper).
     """
@@ -391,10 +391,8 @@ class InverseModel:
     def output_one(self, u: float) -> float:
         """`output` of one joint, on floats."""
         if self._stops is not None:
-            linear, q, offset, thresholds, weights = self._stops
-            du = u - self.u.item()
-            z = math.fsum(w * min(max(e + du, -r), r) for e, r, w in zip(
-                self.z[0].tolist(), thresholds, weights))
+            linear, q, offset = self._stops[:3]
+            z = self._h.output_one(self._h.moved_one(self.z[0].tolist(), u - self.u.item()))
             return linear * u + q * u * u - z + offset + self._creep_held
         if self._one is None:
             return float(self.output(np.array([u]))[0])
@@ -412,19 +410,18 @@ class InverseModel:
         u = self.u.item()
         if not voltage_min <= u <= voltage_max:
             return False
-        d, q, offset, creep_gain, base, rise = self._one[:6]
-        z = self.z.item()
-        here = d * u + q * u * u - z + offset + (self._creep_held + creep_gain * u)
-        slope = base - rise * abs(z)
+        base, rise = self._one[4:6]
+        here = self.output_one(u)
+        slope = base - rise * abs(self.z.item())
         margin = 1e-9 * slope * (voltage_max - voltage_min)
         return here - slope * (u - voltage_min) + margin <= y <= \
             here + slope * (voltage_max - u) - margin
 
     def solve_one(self, y: float) -> float:
-        """`solve` of one joint of a Bouc-Wen model on floats: Newton on y(u), whose
-        slope is d + 2 d_quadratic u + the creep's gain - dz/du (eq 12: alpha d - c s z at
-        the new z, c by the branch), bracketed by the slope bounds and bisected where a
-        step would leave the bracket; to round-off, or ArithmeticError."""
+        """`solve` of one joint on floats. Bouc-Wen: Newton on y(u), whose slope is d +
+        2 d_quadratic u + the creep's gain - dz/du (eq 12: alpha d - c s z at the new z, c
+        by the branch), bracketed by the slope bounds and bisected where a step would
+        leave the bracket; to round-off, or ArithmeticError. Stops: `_solve_stops`."""
         if self._stops is not None:
             return self._solve_stops(y)
         if self._one is None:
@@ -447,7 +444,7 @@ class InverseModel:
         held = finite(y, "the inverse's targets") - offset - self._creep_held
         u = self.u.item()
         stops = self.z[0].tolist()
-        g = linear * u + q * u * u - math.fsum(w * e for e, w in zip(stops, weights)) - held
+        g = linear * u + q * u * u - self._h.output_one(stops) - held
         if g == 0.0:
             return u
         sign = 1.0 if g < 0.0 else -1.0  # the way u goes: y increases with u

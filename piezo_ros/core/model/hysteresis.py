@@ -199,11 +199,17 @@ class PrandtlIshlinskii:
     def __init__(self, thresholds: Sequence[float], weights: np.ndarray) -> None:
         self.thresholds = np.asarray(thresholds, float)
         self.weights = np.atleast_2d(np.asarray(weights, float))
-        self._thresholds = self.thresholds.tolist()
+        self._thresholds = self.thresholds.tolist()  # the first joint's, on floats
+        self._weights = self.weights[0].tolist()
 
     def moved_one(self, stops: list[float], du: float) -> list[float]:
-        """One joint's stops after the voltage changes by du, on floats (as `update`)."""
+        """The first joint's stops after the voltage changes by du, on floats (as
+        `update`)."""
         return [min(max(e + du, -r), r) for e, r in zip(stops, self._thresholds)]
+
+    def output_one(self, stops: list[float]) -> float:
+        """z of the first joint with these stops, on floats (as `output`)."""
+        return math.fsum(w * e for w, e in zip(self._weights, stops))
 
     def rest(self) -> np.ndarray:
         return np.zeros(self.weights.shape)

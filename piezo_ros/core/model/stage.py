@@ -260,9 +260,7 @@ class PiezoStage:
             if previous is not None and previous.rest().shape != hysteresis.rest().shape:
                 self.z = hysteresis.rest()
             self._update_one = hysteresis.update_one if bouc_wen_model else None
-            # one joint of stops: their weights, as floats
-            self._stops_one = None if bouc_wen_model or len(joints) > 1 else \
-                hysteresis.weights[0].tolist()
+            self._stops_one = len(joints) == 1 and not bouc_wen_model  # one joint of stops
             self._creep_model = Creep(joints) if any(p.creep_gains for p in joints) else None
             self._elements = 0 if self._creep_model is None else self._creep_model.gains.shape[1]
             if hasattr(self, 'creep') and self.creep.shape != (len(joints), self._elements):
@@ -345,19 +343,19 @@ class PiezoStage:
         """One joint's hysteresis state moved, in place, from the held voltage to u, on
         floats (eq 12's closed form, or each stop moved and clipped); returns its output."""
         du = u - self.u.item()
-        if self._stops_one is None:
+        if not self._stops_one:
             z = self._update_one(self.z.item(), du)
             self.z[0] = z
             return z
         row = self.z[0]
         row[:] = moved = self._hysteresis.moved_one(row.tolist(), du)
-        return math.fsum(w * e for w, e in zip(self._stops_one, moved))
+        return self._hysteresis.output_one(moved)
 
     def _output_one(self) -> float:
         """One joint's hysteresis output z [m], on floats."""
-        if self._stops_one is None:
+        if not self._stops_one:
             return self.z.item()
-        return math.fsum(w * e for w, e in zip(self._stops_one, self.z[0].tolist()))
+        return self._hysteresis.output_one(self.z[0].tolist())
 
     def _advance_one(self, c: Zoh, u: float, z: float) -> None:
         """`advance` of one joint on floats, with u and z as they are held."""
