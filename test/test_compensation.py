@@ -209,6 +209,25 @@ def test_ramped_targets_give_the_feedforward_its_inverse_dynamics(f_hz, bound_pe
     assert rms(True) <= bound_percent < rms(False)
 
 
+def test_a_20_khz_servo_continuing_targets_on_a_parabola_tracks_10_hz_best():
+    """The real stage's twin under its own compensator and the PID, the 10 Hz rounded
+    triangle sent at 1 kHz: the 20 kHz servo, its targets continued along the parabola
+    through the last three, follows the corners between the samples. It tracks better
+    than the 1 kHz servo given the same, better than either with ramped targets, and at
+    least 3x better than the 1 kHz servo at its default (targets held)."""
+    from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
+    from piezo_ros.core.analysis.metrics import rms_percent
+
+    def rms(every, ramp, parabola=False):
+        run = twin_tracking(REAL_TWIN, StageParams(), 10.0, TwinMode(
+            'servo', 'identified', True, every, ramp, parabola), periods=2)
+        return rms_percent(run.error_m[run.time_s >= 0.1], TWIN_SPAN_M)
+    parabola_20k = rms(20, True, True)
+    assert 3.0 * parabola_20k <= rms(1, False)
+    assert parabola_20k < rms(1, True, True) < rms(1, True)
+    assert parabola_20k < rms(20, True)
+
+
 # gamma < 0: z relaxes faster towards zero than away from it
 ASYMMETRIC = CREEPING.with_values(beta=0.03, gamma=-0.005)
 

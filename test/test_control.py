@@ -386,10 +386,11 @@ def test_the_inverse_s_float_path_is_its_array_path_within_a_few_ulp():
     assert one.iterations <= 5 and two.iterations <= 5
 
 
-def test_a_one_joint_ramp_is_the_arrays_ramp():
+@pytest.mark.parametrize('parabola', [False, True], ids=['ramp', 'parabola'])
+def test_a_one_joint_ramp_is_the_arrays_ramp(parabola):
     """TargetRamp.at_one on floats: the arrays' arithmetic (at, velocity), to the bit
-    (integer nanoseconds and one multiply-add)."""
-    one, two = TargetRamp(1), TargetRamp(2)
+    (integer nanoseconds, the same products and sums in the same order)."""
+    one, two = TargetRamp(1, parabola), TargetRamp(2, parabola)
     rng = np.random.default_rng(3)
     t = 0
     for k in range(200):
@@ -400,6 +401,40 @@ def test_a_one_joint_ramp_is_the_arrays_ramp():
         two.set(t, held, None, held)
         for ahead in (0, 37_000, 1_500_000, 5_000_000):
             assert one.at_one(t + ahead) == (two.at(t + ahead)[0], two.velocity(t + ahead)[0])
+
+
+def test_a_parabola_through_targets_at_like_intervals_is_continued_along_it():
+    """parabola: targets off one parabola, at intervals within 1.5x of each other, are
+    continued along it between them, with its slope as their velocity (against the
+    parabola itself); after an interval unlike the one before, along the slope from the
+    last target, as ramp; a target that stops coming is held after its interval."""
+    def q(t_ns):  # [m], t in ns
+        t = t_ns * 1e-9
+        return 4e-6 + 3e-4 * t - 2e-2 * t * t
+
+    def dq(t_ns):  # [m/s]
+        return 3e-4 - 4e-2 * t_ns * 1e-9
+
+    ramp = TargetRamp(1, parabola=True)
+    rng = np.random.default_rng(11)
+    times = np.cumsum(rng.integers(900_000, 1_100_000, 40))
+    for k, t in enumerate(times):
+        ramp.set(int(t), np.array([q(t)]), None, np.zeros(1))
+        if k < 2:
+            continue
+        span = int(times[k] - times[k - 1])
+        for ahead in (0, 1, span // 3, span - 1):
+            assert ramp.at(int(t) + ahead)[0] == pytest.approx(q(t + ahead), abs=1e-12 * 4e-6)
+            assert ramp.velocity(int(t) + ahead)[0] == pytest.approx(dq(t + ahead), rel=1e-9)
+    t_last, span = int(times[-1]), int(times[-1] - times[-2])
+    assert ramp.at(t_last + 5 * span)[0] == ramp.at(t_last + span)[0]  # held
+    assert ramp.velocity(t_last + span)[0] == 0.0
+    # an interval three times the last: a ramp from the last target
+    late = t_last + 3 * span
+    ramp.set(late, np.array([q(late)]), None, np.zeros(1))
+    slope = (q(late) - q(t_last)) / (late - t_last)
+    assert ramp.at(late + span)[0] == pytest.approx(q(late) + slope * span, abs=1e-15)
+    assert ramp.velocity(late + span)[0] == pytest.approx(slope * 1e9, rel=1e-12)
 
 
 @pytest.mark.parametrize('model', [SensorModel(), SensorModel(bandwidth_hz=300.0),

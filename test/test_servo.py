@@ -23,12 +23,14 @@ SERVO_PARAMS = dict(servo=True, kp=GAINS.kp, ki=GAINS.ki, sensor_noise_rms_m=2e-
 
 
 def twin(targets: dict[int, float], steps: int, every: int = 1,
-         ramp: bool = False) -> np.ndarray:
+         ramp: bool = False, parabola: bool = False) -> np.ndarray:
     """The offline twin: the same servo on the core's stage, both stepping every
     (1 ms / every), x taken each ms; a target given after the control step of the tick it
     was sent after (it acts from the next servo step). ramp: between targets, the last
     continued along the slope from the one before, for at most their interval, the servo
-    given its value and, while it moves, its slope as the velocity."""
+    given its value and, while it moves, its slope as the velocity; parabola: along the
+    Lagrange parabola through the last three instead, where their intervals are within
+    1.5x of each other."""
     dt = 1e-3 / every
     h_ns = 1_000_000 // every
     stage = PiezoStage(StageParams(), dt)
@@ -36,14 +38,27 @@ def twin(targets: dict[int, float], steps: int, every: int = 1,
     servo.engage(stage.u, stage.x)
     x = [stage.x[0]]
     last, last_ns, slope, span_ns = None, 0, 0.0, 0
+    given: list[tuple[int, float]] = []  # (t [ns], target) of the last three
     for k in range(1, steps + 1):
         for j in range(1, every + 1):
             stage.advance()
             if ramp and last is not None:
                 since = (k - 1) * 1_000_000 + j * h_ns - last_ns
-                servo.target[:] = last + slope * max(min(since, span_ns), 0)
                 moving = 0 <= since < span_ns
-                stage.apply(servo.step(stage.x, velocity=np.array([slope * 1e9 * moving])))
+                t = last_ns + max(min(since, span_ns), 0)
+                (t2, r2), (t1, r1), (t0, r0) = ([(0, 0.0)] * 3 + given)[-3:]
+                if parabola and len(given) == 3 and max(t1 - t2, t0 - t1) <= 1.5 * min(
+                        t1 - t2, t0 - t1):
+                    value = (r2 * (t - t1) * (t - t0) / ((t2 - t1) * (t2 - t0))
+                             + r1 * (t - t2) * (t - t0) / ((t1 - t2) * (t1 - t0))
+                             + r0 * (t - t2) * (t - t1) / ((t0 - t2) * (t0 - t1)))
+                    velocity = 1e9 * (r2 * (2 * t - t1 - t0) / ((t2 - t1) * (t2 - t0))
+                                      + r1 * (2 * t - t2 - t0) / ((t1 - t2) * (t1 - t0))
+                                      + r0 * (2 * t - t2 - t1) / ((t0 - t2) * (t0 - t1)))
+                else:
+                    value, velocity = last + slope * (t - last_ns), slope * 1e9
+                servo.target[:] = value
+                stage.apply(servo.step(stage.x, velocity=np.array([velocity * moving])))
                 continue
             stage.apply(servo.step(stage.x))
         x.append(stage.x[0])
@@ -53,6 +68,7 @@ def twin(targets: dict[int, float], steps: int, every: int = 1,
                 span_ns = k * 1_000_000 - last_ns
                 slope = (targets[k] - last) / span_ns
             last, last_ns = targets[k], k * 1_000_000
+            given = (given + [(last_ns, last)])[-3:]
     return np.array(x)
 
 
@@ -104,6 +120,21 @@ def test_a_servo_follows_ramped_targets_as_its_offline_twin(every):
     want = twin(targets, 150, every=every, ramp=True)
     assert np.max(np.abs(x - want)) <= 1e-9 * 20e-6
     assert np.max(np.abs(x - twin(targets, 150, every=every))) > 1e-3 * 20e-6  # not held
+
+
+@pytest.mark.parametrize('every', [1, 20])
+def test_a_servo_follows_targets_on_a_parabola_as_its_offline_twin(every):
+    """target_prediction parabola at 1 and 20 kHz: targets sent each ms along a curve are
+    continued along the parabola through the last three, its slope the feedforward's
+    velocity, and after the 40 ms pause along the slope; the node equals the twin's
+    Lagrange parabola, not the ramp."""
+    targets = {k: 2e-6 + 20e-6 * np.sin(np.pi * k / 40) ** 2 for k in range(1, 80)} | {
+        120: 5e-6, 121: 5.5e-6}
+    states, _ = run_servo(targets, 150, servo_rate_hz=1000.0 * every,
+                          target_prediction='parabola')
+    x = np.array(states.position)[:, 0]
+    assert np.max(np.abs(x - twin(targets, 150, every, True, True))) <= 1e-9 * 20e-6
+    assert np.max(np.abs(x - twin(targets, 150, every, True))) > 1e-3 * 20e-6  # not a ramp
 
 
 def test_a_real_stage_s_twin_with_its_own_compensator_equals_its_offline_twin(tmp_path):

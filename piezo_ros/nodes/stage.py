@@ -90,9 +90,11 @@ SERVO = (
     ('sensor_bandwidth_hz', 0.0, describe('sensor first-order bandwidth [Hz], 0 = none')),
     ('sensor_seed', 0, describe('seed of the sensor noise')),
     ('target_prediction', TARGET_PREDICTIONS[0], describe(
-        'servo: between targets, hold the last (hold) or continue it along the slope from '
-        'the one before, for at most their interval (ramp: a faster servo then follows a '
-        'trajectory sent sample by sample, and the feedforward aims ahead by the slope)')),
+        'servo: between targets, hold the last (hold), continue it along the slope from '
+        'the one before (ramp) or along the parabola through the last three where they came '
+        'at like intervals (parabola), for at most their interval: a faster servo then '
+        'follows a trajectory sent sample by sample, and the feedforward aims ahead by its '
+        'slope')),
 ) + servo_parameters('servo: ')
 OUTPUTS = (names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT, names.HYSTERESIS,
            names.APPLIED_VOLTAGE)
@@ -144,7 +146,7 @@ class Config:
     sensor: SensorModel
     compensator: tuple[StageParams, ...]
     servo_every: int = 1  # servo steps per tick
-    ramp: bool = False  # targets continued along their slope between those given
+    prediction: str = 'hold'  # targets between those given: TARGET_PREDICTIONS
 
 
 def servo_every(servo_rate_hz: float, rate_hz: float) -> int:
@@ -180,7 +182,7 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
         raise ParameterError(f'target_prediction must be one of {", ".join(TARGET_PREDICTIONS)}'
                              f', got {values["target_prediction"]!r}')
     return Config(params, rate_hz, limits, bool(values['servo']), bool(values['feedforward']),
-                  gains, sensor, compensator, every, values['target_prediction'] == 'ramp')
+                  gains, sensor, compensator, every, values['target_prediction'])
 
 
 class PiezoStageNode(Node):
@@ -456,7 +458,8 @@ class PiezoStageNode(Node):
                       self._runner.period_ns // config.servo_every * 1e-9,
                       config.feedforward, config.sensor)
         servo.target[:] = old.target if old is not None else self._runner.stage.position
-        ramp = TargetRamp(len(self._joints)) if config.ramp else None
+        ramp = None if config.prediction == 'hold' else TargetRamp(
+            len(self._joints), parabola=config.prediction == 'parabola')
         self._runner.engage(servo, config.servo_every, ramp)
         if old is None:
             self.get_logger().info('servo on: holding the present position until a target '

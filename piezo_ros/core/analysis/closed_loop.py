@@ -149,13 +149,15 @@ TWIN_SPAN_M = 20e-6
 @dataclass(frozen=True)
 class TwinMode:
     """A way to drive the twin: which compensator (None: open loop through the model's
-    linear gain), with PID or not, servo steps per sample, targets ramped between samples."""
+    linear gain), with PID or not, servo steps per sample, targets ramped between samples
+    (along the slope, or with parabola along the parabola through the last three)."""
 
     label: str
     compensator: str | None
     pid: bool = False
     every: int = 1
     ramp: bool = False
+    parabola: bool = False
 
 
 TWIN_MODES = (TwinMode('open loop, linear gain', None),
@@ -165,9 +167,13 @@ TWIN_MODES = (TwinMode('open loop, linear gain', None),
               TwinMode('identified compensator + PID', 'identified', pid=True),
               TwinMode('in-device servo at 1 kHz, targets ramped (identified + PID)',
                        'identified', True, 1, True),
+              TwinMode('in-device servo at 1 kHz, targets on a parabola (identified + PID)',
+                       'identified', True, 1, True, True),
               TwinMode('in-device servo at 20 kHz (identified + PID)', 'identified', True, 20),
               TwinMode('in-device servo at 20 kHz, targets ramped (identified + PID)',
-                       'identified', True, 20, True))
+                       'identified', True, 20, True),
+              TwinMode('in-device servo at 20 kHz, targets on a parabola (identified + PID)',
+                       'identified', True, 20, True, True))
 
 
 def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: float,
@@ -177,7 +183,7 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     the servo's (the inverse of the model's quasi-static output), with PID or without, at
     mode.every servo steps per sample, the targets held or ramped between samples (as
     target_prediction ramp: each sample's target continued along the slope from the one
-    before, that slope the feedforward's velocity)."""
+    before, that slope the feedforward's velocity; or parabola)."""
     ref = RoundedTriangle(TWIN_SPAN_M, frequency_hz, 0.05 / frequency_hz)
     n = int(round(periods / frequency_hz / dt_s))
     t = np.arange(n) * dt_s
@@ -201,7 +207,7 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     servo = Servo([model], gains, low, high, dt_s / every)
     servo.target[:] = stage.position  # taken over where it rests: no bias held
     servo.engage(stage.u, stage.position)
-    ramp = TargetRamp(1) if mode.ramp else None
+    ramp = TargetRamp(1, mode.parabola) if mode.ramp else None
     h_ns = round(dt_s * 1e9) // every
     for k in range(n):
         x[k] = stage.position[0]

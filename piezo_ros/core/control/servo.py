@@ -232,20 +232,27 @@ class Servo:
                                      self.voltage_min), self.voltage_max)
 
 
-TARGET_PREDICTIONS = ('hold', 'ramp')
+TARGET_PREDICTIONS = ('hold', 'ramp', 'parabola')
+# a parabola only through targets that came at like intervals (a trajectory sent sample by
+# sample): its bend then moves the target by at most the difference of the last two steps
+PARABOLA_SPAN_RATIO = 1.5
 
 
 class TargetRamp:
     """Targets between a host's samples for a servo that runs faster than they come: each
-    joint's last target continued along the slope from the one before, for at most the
-    interval between the two (a ramp sent sample by sample is then followed between its
-    samples; a target that stops coming is held)."""
+    joint's last target continued along the slope from the one before (or, with parabola,
+    along the parabola through the last three, where they came at like intervals), for at
+    most the interval between the last two (a trajectory sent sample by sample is then
+    followed between its samples; a target that stops coming is held)."""
 
-    def __init__(self, joints: int) -> None:
+    def __init__(self, joints: int, parabola: bool = False) -> None:
         self._value = None
+        self._parabola = parabola
         self._t_ns = np.zeros(joints, np.int64)
         self._slope = np.zeros(joints)  # [m/ns]
         self._span_ns = np.zeros(joints, np.int64)
+        # the parabola's second divided difference [m/ns^2]; 0: a ramp
+        self._bend = np.zeros(joints)
 
     def set(self, t_ns: int, values: np.ndarray, joints: np.ndarray | None,
             held: np.ndarray) -> None:
@@ -260,7 +267,14 @@ class TargetRamp:
             return
         span = t_ns - self._t_ns[index]
         step = values - self._value[index]
-        self._slope[index] = np.where(span > 0, step / np.maximum(span, 1), 0.0)
+        slope = np.where(span > 0, step / np.maximum(span, 1), 0.0)
+        if self._parabola:
+            before = self._span_ns[index]  # 0 until a joint has had a slope
+            alike = (before > 0) & (span > 0) & (span <= PARABOLA_SPAN_RATIO * before) & (
+                before <= PARABOLA_SPAN_RATIO * span)
+            self._bend[index] = np.where(alike, (slope - self._slope[index]) / np.maximum(
+                span + before, 1), 0.0)
+        self._slope[index] = slope
         self._span_ns[index] = span
         self._value[index] = values
         self._t_ns[index] = t_ns
@@ -269,22 +283,26 @@ class TargetRamp:
         """The targets at t_ns (None before the first is given)."""
         if self._value is None:
             return None
-        ahead = np.minimum(t_ns - self._t_ns, self._span_ns)
-        return self._value + self._slope * np.maximum(ahead, 0)
+        ahead = np.maximum(np.minimum(t_ns - self._t_ns, self._span_ns), 0)
+        # Newton's form through the last two targets (and the one before, by the bend)
+        return self._value + ahead * (self._slope + self._bend * (ahead + self._span_ns))
 
     def velocity(self, t_ns: int) -> np.ndarray:
-        """The targets' velocity [m/s] at t_ns: each joint's slope while its ramp goes on,
-        0 once it is held (at its end, or before the second target)."""
+        """The targets' velocity [m/s] at t_ns: each joint's slope (the parabola's there)
+        while it goes on, 0 once it is held (at its end, or before the second target)."""
         since = t_ns - self._t_ns
-        return np.where((since >= 0) & (since < self._span_ns), self._slope * 1e9, 0.0)
+        return np.where((since >= 0) & (since < self._span_ns), (
+            self._slope + self._bend * (2 * since + self._span_ns)) * 1e9, 0.0)
 
     def at_one(self, t_ns: int) -> tuple[float, float] | None:
         """`at` and `velocity` of a one-joint ramp, on floats (the same arithmetic)."""
         if self._value is None:
             return None
         since, span, slope = t_ns - self._t_ns.item(), self._span_ns.item(), self._slope.item()
-        return (self._value.item() + slope * max(min(since, span), 0),
-                slope * 1e9 if 0 <= since < span else 0.0)
+        bend = self._bend.item()
+        ahead = max(min(since, span), 0)
+        return (self._value.item() + ahead * (slope + bend * (ahead + span)),
+                (slope + bend * (2 * since + span)) * 1e9 if 0 <= since < span else 0.0)
 
 
 SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)
