@@ -569,7 +569,12 @@ def test_a_kill_under_a_load_that_outruns_the_writer_loses_at_most_the_flush_int
         time.sleep(1e-3)
     killed_ns = time.monotonic_ns()
     snapshot = tmp_path / 'snapshot'
-    shutil.copytree(tmp_path / 'slow', snapshot)
+    snapshot.mkdir()
+    for f in (tmp_path / 'slow').iterdir():  # the writer's thread goes on meanwhile
+        try:
+            shutil.copy2(f, snapshot / f.name)
+        except FileNotFoundError:  # a metadata .tmp renamed away since: as a kill after it
+            pass
     bag.close()
     recovered = rosbags_messages(recover_bag(snapshot, tmp_path / 'recovered') and
                                  tmp_path / 'recovered')['/numbers']
