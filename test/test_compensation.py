@@ -193,20 +193,24 @@ def test_the_ramp_lead_is_the_held_sawtooth_s_periodic_response(p, dt_s):
     assert ramp_lead(p, dt_s) == pytest.approx(periodic[0] / dt_s, rel=1e-9)
 
 
+def twin_rms(f_hz: float, every: int, prediction: str) -> float:
+    """RMS tracking error (% of the span, after the first period) of the servo at every
+    steps per 1 kHz target on the real stage's twin, its own compensator and the PID, the
+    rounded triangle at f_hz, the targets between samples as prediction gives them."""
+    from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
+    from piezo_ros.core.analysis.metrics import rms_percent
+    run = twin_tracking(REAL_TWIN, StageParams(), f_hz, TwinMode(
+        'servo', 'identified', True, every, prediction), periods=2)
+    return rms_percent(run.error_m[run.time_s >= 1.0 / f_hz], TWIN_SPAN_M)
+
+
 @pytest.mark.parametrize('f_hz, bound_percent', [(1.0, 0.05), (10.0, 0.5)])
 def test_ramped_targets_give_the_feedforward_its_inverse_dynamics(f_hz, bound_percent):
     """The real stage's twin under its own compensator and the PID at 1 kHz, the targets
     a rounded triangle sent sample by sample and ramped: the feedforward aims where the
     ramp will be (its lead and the stage's lag) and the PID compares at the instant, so
     the triangle is tracked within the bound (RMS, % of the span); held, it lags."""
-    from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
-    from piezo_ros.core.analysis.metrics import rms_percent
-
-    def rms(ramp):
-        run = twin_tracking(REAL_TWIN, StageParams(), f_hz,
-                            TwinMode('servo', 'identified', pid=True, ramp=ramp), periods=2)
-        return rms_percent(run.error_m[run.time_s >= 1.0 / f_hz], TWIN_SPAN_M)
-    assert rms(True) <= bound_percent < rms(False)
+    assert twin_rms(f_hz, 1, 'ramp') <= bound_percent < twin_rms(f_hz, 1, 'hold')
 
 
 def test_a_20_khz_servo_continuing_targets_on_a_parabola_tracks_10_hz_best():
@@ -215,17 +219,10 @@ def test_a_20_khz_servo_continuing_targets_on_a_parabola_tracks_10_hz_best():
     through the last three, follows the corners between the samples. It tracks better
     than the 1 kHz servo given the same, better than either with ramped targets, and at
     least 3x better than the 1 kHz servo at its default (targets held)."""
-    from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
-    from piezo_ros.core.analysis.metrics import rms_percent
-
-    def rms(every, ramp, parabola=False):
-        run = twin_tracking(REAL_TWIN, StageParams(), 10.0, TwinMode(
-            'servo', 'identified', True, every, ramp, parabola), periods=2)
-        return rms_percent(run.error_m[run.time_s >= 0.1], TWIN_SPAN_M)
-    parabola_20k = rms(20, True, True)
-    assert 3.0 * parabola_20k <= rms(1, False)
-    assert parabola_20k < rms(1, True, True) < rms(1, True)
-    assert parabola_20k < rms(20, True)
+    parabola_20k = twin_rms(10.0, 20, 'parabola')
+    assert 3.0 * parabola_20k <= twin_rms(10.0, 1, 'hold')
+    assert parabola_20k < twin_rms(10.0, 1, 'parabola') < twin_rms(10.0, 1, 'ramp')
+    assert parabola_20k < twin_rms(10.0, 20, 'ramp')
 
 
 # gamma < 0: z relaxes faster towards zero than away from it

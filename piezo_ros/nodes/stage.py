@@ -20,8 +20,8 @@ from piezo_ros.core import names
 from piezo_ros.core.cdr import (UNDECODABLE, JointStateDecoder, JointStateEncoder,
                                 decode_float64, decode_float64_multi_array)
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import (TARGET_PREDICTIONS, SensorModel, Servo, TargetRamp,
-                                          check_compensator, servo_settings)
+from piezo_ros.core.control.servo import (TARGET_PREDICTIONS, SensorModel, Servo,
+                                          check_compensator, servo_settings, target_ramp)
 from piezo_ros.core.control.targets import target_fault
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, VOLTAGE_MAX_V,
@@ -458,9 +458,8 @@ class PiezoStageNode(Node):
                       self._runner.period_ns // config.servo_every * 1e-9,
                       config.feedforward, config.sensor)
         servo.target[:] = old.target if old is not None else self._runner.stage.position
-        ramp = None if config.prediction == 'hold' else TargetRamp(
-            len(self._joints), parabola=config.prediction == 'parabola')
-        self._runner.engage(servo, config.servo_every, ramp)
+        self._runner.engage(servo, config.servo_every,
+                            target_ramp(config.prediction, len(self._joints)))
         if old is None:
             self.get_logger().info('servo on: holding the present position until a target '
                                    'comes')

@@ -8,7 +8,7 @@ import numpy as np
 
 from piezo_ros.core.analysis.metrics import rms_percent
 from piezo_ros.core.control import Pid, PidGains, RoundedTriangle, feedforward
-from piezo_ros.core.control.servo import Servo, TargetRamp
+from piezo_ros.core.control.servo import Servo, target_ramp
 from piezo_ros.core.model.params import VOLTAGE_MAX_V, VOLTAGE_MIN_V, StageParams
 from piezo_ros.core.model.stage import PiezoStage, simulate
 
@@ -149,15 +149,14 @@ TWIN_SPAN_M = 20e-6
 @dataclass(frozen=True)
 class TwinMode:
     """A way to drive the twin: which compensator (None: open loop through the model's
-    linear gain), with PID or not, servo steps per sample, targets ramped between samples
-    (along the slope, or with parabola along the parabola through the last three)."""
+    linear gain), with PID or not, servo steps per sample, and the servo's
+    target_prediction between samples (hold, ramp or parabola)."""
 
     label: str
     compensator: str | None
     pid: bool = False
     every: int = 1
-    ramp: bool = False
-    parabola: bool = False
+    prediction: str = 'hold'
 
 
 TWIN_MODES = (TwinMode('open loop, linear gain', None),
@@ -166,14 +165,14 @@ TWIN_MODES = (TwinMode('open loop, linear gain', None),
               TwinMode('identified compensator', 'identified'),
               TwinMode('identified compensator + PID', 'identified', pid=True),
               TwinMode('in-device servo at 1 kHz, targets ramped (identified + PID)',
-                       'identified', True, 1, True),
+                       'identified', True, 1, 'ramp'),
               TwinMode('in-device servo at 1 kHz, targets on a parabola (identified + PID)',
-                       'identified', True, 1, True, True),
+                       'identified', True, 1, 'parabola'),
               TwinMode('in-device servo at 20 kHz (identified + PID)', 'identified', True, 20),
               TwinMode('in-device servo at 20 kHz, targets ramped (identified + PID)',
-                       'identified', True, 20, True),
+                       'identified', True, 20, 'ramp'),
               TwinMode('in-device servo at 20 kHz, targets on a parabola (identified + PID)',
-                       'identified', True, 20, True, True))
+                       'identified', True, 20, 'parabola'))
 
 
 def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: float,
@@ -181,9 +180,9 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     """One mode on the identified twin of a real stage: a 0 -> 20 um rounded triangle
     (from the twin's position at 0 V) sampled every dt_s; the compensators' feedforward is
     the servo's (the inverse of the model's quasi-static output), with PID or without, at
-    mode.every servo steps per sample, the targets held or ramped between samples (as
-    target_prediction ramp: each sample's target continued along the slope from the one
-    before, that slope the feedforward's velocity; or parabola)."""
+    mode.every servo steps per sample, the targets between samples as mode.prediction
+    gives them (as the stage's target_prediction: held, or continued along the slope from
+    the one before or along the parabola, that slope the feedforward's velocity)."""
     ref = RoundedTriangle(TWIN_SPAN_M, frequency_hz, 0.05 / frequency_hz)
     n = int(round(periods / frequency_hz / dt_s))
     t = np.arange(n) * dt_s
@@ -207,7 +206,7 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     servo = Servo([model], gains, low, high, dt_s / every)
     servo.target[:] = stage.position  # taken over where it rests: no bias held
     servo.engage(stage.u, stage.position)
-    ramp = TargetRamp(1, mode.parabola) if mode.ramp else None
+    ramp = target_ramp(mode.prediction, 1)
     h_ns = round(dt_s * 1e9) // every
     for k in range(n):
         x[k] = stage.position[0]

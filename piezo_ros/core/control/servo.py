@@ -305,6 +305,11 @@ class TargetRamp:
                 (slope + bend * (2 * since + span)) * 1e9 if 0 <= since < span else 0.0)
 
 
+def target_ramp(prediction: str, joints: int) -> TargetRamp | None:
+    """The TargetRamp of a target_prediction (None for hold: the targets as given)."""
+    return None if prediction == 'hold' else TargetRamp(joints, prediction == 'parabola')
+
+
 SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)
 
 
