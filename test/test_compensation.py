@@ -205,12 +205,13 @@ def twin_rms(f_hz: float, every: int, prediction: str) -> float:
 
 
 @pytest.mark.parametrize('f_hz, bound_percent', [(1.0, 0.05), (10.0, 0.5)])
-def test_ramped_targets_give_the_feedforward_its_inverse_dynamics(f_hz, bound_percent):
+def test_predicted_targets_give_the_feedforward_its_inverse_dynamics(f_hz, bound_percent):
     """The real stage's twin under its own compensator and the PID at 1 kHz, the targets
-    a rounded triangle sent sample by sample and ramped: the feedforward aims where the
-    ramp will be (its lead and the stage's lag) and the PID compares at the instant, so
-    the triangle is tracked within the bound (RMS, % of the span); held, it lags."""
-    assert twin_rms(f_hz, 1, 'ramp') <= bound_percent < twin_rms(f_hz, 1, 'hold')
+    a rounded triangle sent sample by sample, each after the control step at its instant,
+    continued along the parabola: the feedforward aims where they will be (its lead and
+    the stage's lag) and the PID compares at the instant, so the triangle is tracked
+    within the bound (RMS, % of the span); held, it lags."""
+    assert twin_rms(f_hz, 1, 'parabola') <= bound_percent < twin_rms(f_hz, 1, 'hold')
 
 
 def test_a_20_khz_servo_continuing_targets_on_a_parabola_tracks_10_hz_best():
@@ -218,11 +219,13 @@ def test_a_20_khz_servo_continuing_targets_on_a_parabola_tracks_10_hz_best():
     triangle sent at 1 kHz: the 20 kHz servo, its targets continued along the parabola
     through the last three, follows the corners between the samples. It tracks better
     than the 1 kHz servo given the same, better than either with ramped targets, and at
-    least 3x better than the 1 kHz servo at its default (targets held)."""
-    parabola_20k = twin_rms(10.0, 20, 'parabola')
+    least 3x better than the 1 kHz servo at its default (targets held). Given the same
+    targets, the 20 kHz servo acts on each within its next step, the 1 kHz one a period
+    later: with a parabola it tracks at least twice as well, with a ramp better."""
+    parabola_20k, ramp_20k = twin_rms(10.0, 20, 'parabola'), twin_rms(10.0, 20, 'ramp')
     assert 3.0 * parabola_20k <= twin_rms(10.0, 1, 'hold')
-    assert parabola_20k < twin_rms(10.0, 1, 'parabola') < twin_rms(10.0, 1, 'ramp')
-    assert parabola_20k < twin_rms(10.0, 20, 'ramp')
+    assert 2.0 * parabola_20k <= twin_rms(10.0, 1, 'parabola') < twin_rms(10.0, 1, 'ramp')
+    assert parabola_20k < ramp_20k < twin_rms(10.0, 1, 'ramp')
 
 
 # gamma < 0: z relaxes faster towards zero than away from it

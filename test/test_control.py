@@ -423,12 +423,12 @@ def test_a_parabola_through_targets_at_like_intervals_is_continued_along_it():
         if k < 2:
             continue
         span = int(times[k] - times[k - 1])
-        for ahead in (0, 1, span // 3, span - 1):
+        for ahead in (0, 1, span // 3, span - 1, span):  # its end: the next one is due
             assert ramp.at(int(t) + ahead)[0] == pytest.approx(q(t + ahead), abs=1e-12 * 4e-6)
             assert ramp.velocity(int(t) + ahead)[0] == pytest.approx(dq(t + ahead), rel=1e-9)
     t_last, span = int(times[-1]), int(times[-1] - times[-2])
     assert ramp.at(t_last + 5 * span)[0] == ramp.at(t_last + span)[0]  # held
-    assert ramp.velocity(t_last + span)[0] == 0.0
+    assert ramp.velocity(t_last + span + 1)[0] == 0.0
     # an interval three times the last: a ramp from the last target
     late = t_last + 3 * span
     ramp.set(late, np.array([q(late)]), None, np.zeros(1))

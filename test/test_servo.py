@@ -44,7 +44,7 @@ def twin(targets: dict[int, float], steps: int, every: int = 1,
             stage.advance()
             if ramp and last is not None:
                 since = (k - 1) * 1_000_000 + j * h_ns - last_ns
-                moving = 0 <= since < span_ns
+                moving = 0 <= since <= span_ns
                 t = last_ns + max(min(since, span_ns), 0)
                 (t2, r2), (t1, r1), (t0, r0) = ([(0, 0.0)] * 3 + given)[-3:]
                 if parabola and len(given) == 3 and max(t1 - t2, t0 - t1) <= 1.5 * min(
@@ -339,3 +339,42 @@ def test_a_clock_jump_ahead_is_sat_out_by_the_servo_and_reported():
         for k in range(200, 260):
             probe.tick(T0_NS + k * P_NS + hour_ns)
         assert abs(probe.states.x()[-1] - 15e-6) <= 1e-3 * 15e-6
+
+
+@pytest.mark.parametrize('every', [1, 20])
+def test_the_real_stage_s_twin_tracks_its_10_hz_triangle_through_the_nodes_as_offline(
+        tmp_path, every):
+    """The demo's rows of the in-device servo on the real stage's twin, under sim time
+    through DDS: the twin as the plant, its parameter file as the compensator, the default
+    PID, targets on a parabola, the 10 Hz rounded triangle sent on `position` after each
+    tick. The joint_states equal the demo's offline run (twin_tracking) to 1e-9 of the
+    span, and track it within 0.5 % RMS."""
+    from test_compensation import REAL_TWIN
+
+    from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
+    from piezo_ros.core.analysis.metrics import rms_percent
+    from piezo_ros.core.identify.report import params_yaml
+    path = tmp_path / 'twin.yaml'
+    path.write_text(params_yaml([REAL_TWIN], None, ['a recording']))
+    offline = twin_tracking(REAL_TWIN, StageParams(), 10.0, TwinMode(
+        'servo', 'identified', True, every, 'parabola'), periods=2)
+    overrides = dict(servo=True, servo_rate_hz=1000.0 * every, target_prediction='parabola',
+                     compensator_params_file=str(path), voltage_min=-150.0, voltage_max=150.0,
+                     k=REAL_TWIN.k, d=REAL_TWIN.d, alpha=REAL_TWIN.alpha, beta=REAL_TWIN.beta,
+                     gamma=REAL_TWIN.gamma, d_quadratic=REAL_TWIN.d_quadratic,
+                     sensor_offset=REAL_TWIN.sensor_offset,
+                     creep_gains=list(REAL_TWIN.creep_gains),
+                     creep_time_constants_s=list(REAL_TWIN.creep_time_constants_s))
+    with started(**overrides) as (g, stage, probe):
+        assert stage.runner.stage.params == (REAL_TWIN,)
+        position = probe.node.create_publisher(Float64, 'position', 10)
+        g.wait_for(lambda: position.get_subscription_count() > 0, what='position matched')
+        for k, target in enumerate(offline.reference_m):
+            if k:
+                probe.tick(T0_NS + k * P_NS)
+            before = stage.runner.pending
+            position.publish(Float64(data=float(target)))
+            g.wait_for(lambda: stage.runner.pending > before, what='the target')
+        x = np.array(probe.states.position)[:, 0]
+    assert np.max(np.abs(x - offline.displacement_m)) <= 1e-9 * TWIN_SPAN_M
+    assert rms_percent(offline.error_m[offline.time_s >= 0.1], TWIN_SPAN_M) <= 0.5

@@ -178,7 +178,9 @@ TWIN_MODES = (TwinMode('open loop, linear gain', None),
 def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: float,
                   mode: TwinMode, periods: int = 3, dt_s: float = 1e-3) -> Tracking:
     """One mode on the identified twin of a real stage: a 0 -> 20 um rounded triangle
-    (from the twin's position at 0 V) sampled every dt_s; the compensators' feedforward is
+    (from the twin's position at 0 V) sampled every dt_s, each sample's target given just
+    after the control step at its instant (as a host answering joint_states gives it, and
+    as the stage takes a target between two ticks); the compensators' feedforward is
     the servo's (the inverse of the model's quasi-static output), with PID or without, at
     mode.every servo steps per sample, the targets between samples as mode.prediction
     gives them (as the stage's target_prediction: held, or continued along the slope from
@@ -210,12 +212,13 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
     h_ns = round(dt_s * 1e9) // every
     for k in range(n):
         x[k] = stage.position[0]
-        servo.target[:] = r[k]
-        if ramp is not None:
-            ramp.set(k * every * h_ns, r[k:k + 1], None, servo.target)
         for j in range(every):
             stage.step(servo.step(stage.position) if ramp is None else
                        servo.step_ramped(stage.position, ramp, (k * every + j) * h_ns))
+            if j == 0:  # sample k's target comes after its control step, as at the stage
+                if ramp is not None:
+                    ramp.set(k * every * h_ns, r[k:k + 1], None, servo.target)
+                servo.target[:] = r[k]
     return Tracking(mode.label, frequency_hz, 'twin', t, r, x)
 
 

@@ -289,9 +289,11 @@ class TargetRamp:
 
     def velocity(self, t_ns: int) -> np.ndarray:
         """The targets' velocity [m/s] at t_ns: each joint's slope (the parabola's there)
-        while it goes on, 0 once it is held (at its end, or before the second target)."""
+        while it goes on, its end included (where a servo one interval behind the targets
+        takes them: the next one is due), 0 once it is held (after its end, or before the
+        second target)."""
         since = t_ns - self._t_ns
-        return np.where((since >= 0) & (since < self._span_ns), (
+        return np.where((since >= 0) & (since <= self._span_ns), (
             self._slope + self._bend * (2 * since + self._span_ns)) * 1e9, 0.0)
 
     def at_one(self, t_ns: int) -> tuple[float, float] | None:
@@ -302,7 +304,7 @@ class TargetRamp:
         bend = self._bend.item()
         ahead = max(min(since, span), 0)
         return (self._value.item() + ahead * (slope + bend * (ahead + span)),
-                (slope + bend * (2 * since + span)) * 1e9 if 0 <= since < span else 0.0)
+                (slope + bend * (2 * since + span)) * 1e9 if 0 <= since <= span else 0.0)
 
 
 def target_ramp(prediction: str, joints: int) -> TargetRamp | None:
