@@ -193,14 +193,16 @@ def test_the_ramp_lead_is_the_held_sawtooth_s_periodic_response(p, dt_s):
     assert ramp_lead(p, dt_s) == pytest.approx(periodic[0] / dt_s, rel=1e-9)
 
 
-def twin_rms(f_hz: float, every: int, prediction: str) -> float:
+def twin_rms(f_hz: float, every: int, prediction: str, gains: PidGains | None = None
+             ) -> float:
     """RMS tracking error (% of the span, after the first period) of the servo at every
-    steps per 1 kHz target on the real stage's twin, its own compensator and the PID, the
-    rounded triangle at f_hz, the targets between samples as prediction gives them."""
+    steps per 1 kHz target on the real stage's twin, its own compensator and the PID (the
+    servo's defaults, or gains), the rounded triangle at f_hz, the targets between samples
+    as prediction gives them."""
     from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
     from piezo_ros.core.analysis.metrics import rms_percent
     run = twin_tracking(REAL_TWIN, StageParams(), f_hz, TwinMode(
-        'servo', 'identified', True, every, prediction), periods=2)
+        'servo', 'identified', True, every, prediction, gains), periods=2)
     return rms_percent(run.error_m[run.time_s >= 1.0 / f_hz], TWIN_SPAN_M)
 
 
@@ -226,6 +228,48 @@ def test_a_20_khz_servo_continuing_targets_on_a_parabola_tracks_10_hz_best():
     assert 3.0 * parabola_20k <= twin_rms(10.0, 1, 'hold')
     assert 2.0 * parabola_20k <= twin_rms(10.0, 1, 'parabola') < twin_rms(10.0, 1, 'ramp')
     assert parabola_20k < ramp_20k < twin_rms(10.0, 1, 'ramp')
+
+
+# piezo_identify --model bouc_wen of the same recording: the classical model's mismatch
+CLASSICAL_TWIN = StageParams(k=64785703.025735736, d=7.940735153683292e-07,
+                             alpha=0.8444112894602246, beta=0.00038957511748614876,
+                             gamma=0.00010759376648971232,
+                             sensor_offset=-7.588447510384162e-07)
+
+
+@pytest.mark.parametrize('every', [1, 20])
+def test_the_gains_tuned_for_a_rate_keep_a_step_s_overshoot_and_settling(every):
+    """TUNED_GAINS' criterion: on the twin under the classical compensator (the PID takes
+    up its mismatch), a held 10 um step seen at 1 kHz overshoots at most 10 % and stays
+    within 0.1 % of it after 300 ms."""
+    from piezo_ros.core.analysis.closed_loop import TUNED_GAINS
+    h = 1e-3 / every
+    stage = PiezoStage(REAL_TWIN, h)
+    stage.step(0.0)
+    servo = Servo([CLASSICAL_TWIN], TUNED_GAINS[every], [-150.0], [150.0], h)
+    servo.target[:] = stage.position
+    servo.engage(stage.u, stage.position)
+    rest = stage.position[0]
+    servo.target[:] = rest + 10e-6
+    x = []
+    for i in range(1, int(0.4 / h) + 1):
+        stage.step(servo.step(stage.position))
+        if i % every == 0:
+            x.append(stage.position[0] - rest)
+    x = np.array(x)
+    assert np.max(x) <= 1.1 * 10e-6
+    assert np.all(np.abs(x[300:] - 10e-6) <= 1e-3 * 10e-6)
+
+
+def test_a_20_khz_servo_with_gains_for_its_rate_tracks_10_hz_three_times_better():
+    """With the PID tuned for each rate by one criterion (TUNED_GAINS) and the same targets
+    on a parabola, the 20 kHz servo tracks the 10 Hz triangle at least 3x better than the
+    1 kHz servo; each tune does better than the defaults at its rate."""
+    from piezo_ros.core.analysis.closed_loop import TUNED_GAINS
+    tuned_1k = twin_rms(10.0, 1, 'parabola', TUNED_GAINS[1])
+    tuned_20k = twin_rms(10.0, 20, 'parabola', TUNED_GAINS[20])
+    assert 3.0 * tuned_20k <= tuned_1k < twin_rms(10.0, 1, 'parabola')
+    assert tuned_20k < twin_rms(10.0, 20, 'parabola')
 
 
 # gamma < 0: z relaxes faster towards zero than away from it

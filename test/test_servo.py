@@ -341,24 +341,29 @@ def test_a_clock_jump_ahead_is_sat_out_by_the_servo_and_reported():
         assert abs(probe.states.x()[-1] - 15e-6) <= 1e-3 * 15e-6
 
 
-@pytest.mark.parametrize('every', [1, 20])
+@pytest.mark.parametrize('every, tuned', [(1, False), (20, False), (20, True)],
+                         ids=['1 kHz', '20 kHz', '20 kHz, tuned'])
 def test_the_real_stage_s_twin_tracks_its_10_hz_triangle_through_the_nodes_as_offline(
-        tmp_path, every):
+        tmp_path, every, tuned):
     """The demo's rows of the in-device servo on the real stage's twin, under sim time
     through DDS: the twin as the plant, its parameter file as the compensator, the default
-    PID, targets on a parabola, the 10 Hz rounded triangle sent on `position` after each
-    tick. The joint_states equal the demo's offline run (twin_tracking) to 1e-9 of the
-    span, and track it within 0.5 % RMS."""
+    PID (or the one tuned for the rate, as parameters), targets on a parabola, the 10 Hz
+    rounded triangle sent on `position` after each tick. The joint_states equal the demo's
+    offline run (twin_tracking) to 1e-9 of the span, and track it within 0.5 % RMS."""
     from test_compensation import REAL_TWIN
 
-    from piezo_ros.core.analysis.closed_loop import TWIN_SPAN_M, TwinMode, twin_tracking
+    from piezo_ros.core.analysis.closed_loop import (TUNED_GAINS, TWIN_SPAN_M, TwinMode,
+                                                     twin_tracking)
     from piezo_ros.core.analysis.metrics import rms_percent
     from piezo_ros.core.identify.report import params_yaml
     path = tmp_path / 'twin.yaml'
     path.write_text(params_yaml([REAL_TWIN], None, ['a recording']))
+    gains = TUNED_GAINS[every] if tuned else PidGains()
     offline = twin_tracking(REAL_TWIN, StageParams(), 10.0, TwinMode(
-        'servo', 'identified', True, every, 'parabola'), periods=2)
-    overrides = dict(servo=True, servo_rate_hz=1000.0 * every, target_prediction='parabola',
+        'servo', 'identified', True, every, 'parabola', gains), periods=2)
+    overrides = dict(kp=gains.kp, ki=gains.ki, kd=gains.kd,
+                     derivative_filter_s=gains.derivative_filter_s,
+                     servo=True, servo_rate_hz=1000.0 * every, target_prediction='parabola',
                      compensator_params_file=str(path), voltage_min=-150.0, voltage_max=150.0,
                      k=REAL_TWIN.k, d=REAL_TWIN.d, alpha=REAL_TWIN.alpha, beta=REAL_TWIN.beta,
                      gamma=REAL_TWIN.gamma, d_quadratic=REAL_TWIN.d_quadratic,

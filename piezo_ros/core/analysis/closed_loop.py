@@ -157,6 +157,14 @@ class TwinMode:
     pid: bool = False
     every: int = 1
     prediction: str = 'hold'
+    gains: PidGains | None = None  # with pid: None = the servo's defaults
+
+
+# PID gains for each servo rate on the twin: of a grid over kp, ki and kd, the best at
+# 10 Hz (targets on a parabola) whose 10 um step under the classical compensator
+# overshoots at most 10 % and settles to 0.1 % within 300 ms (test_compensation)
+TUNED_GAINS = {1: PidGains(kp=1e6, ki=3e9, kd=3e3, derivative_filter_s=1e-3),
+               20: PidGains(kp=0.0, ki=3e9, kd=0.0, derivative_filter_s=5e-5)}
 
 
 TWIN_MODES = (TwinMode('open loop, linear gain', None),
@@ -172,7 +180,12 @@ TWIN_MODES = (TwinMode('open loop, linear gain', None),
               TwinMode('in-device servo at 20 kHz, targets ramped (identified + PID)',
                        'identified', True, 20, 'ramp'),
               TwinMode('in-device servo at 20 kHz, targets on a parabola (identified + PID)',
-                       'identified', True, 20, 'parabola'))
+                       'identified', True, 20, 'parabola'),
+              TwinMode('in-device servo at 1 kHz, targets on a parabola (identified + PID '
+                       'tuned for 1 kHz)', 'identified', True, 1, 'parabola', TUNED_GAINS[1]),
+              TwinMode('in-device servo at 20 kHz, targets on a parabola (identified + PID '
+                       'tuned for 20 kHz)', 'identified', True, 20, 'parabola',
+                       TUNED_GAINS[20]))
 
 
 def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: float,
@@ -201,7 +214,7 @@ def twin_tracking(plant: StageParams, classical: StageParams, frequency_hz: floa
             stage.step(np.clip((r[k] - r[0]) / gain, low, high))
         return Tracking(mode.label, frequency_hz, 'twin', t, r, x)
     every = mode.every
-    gains = PidGains() if mode.pid else PidGains(kp=0.0, ki=0.0)
+    gains = (mode.gains or PidGains()) if mode.pid else PidGains(kp=0.0, ki=0.0)
     model = classical if mode.compensator == 'classical' else plant
     stage = PiezoStage(plant, dt_s / every)
     stage.step(0.0)
