@@ -10,7 +10,7 @@ from test_stage_node import P_NS, T0_NS, started
 
 from piezo_ros.core import PiezoStage, StageParams
 from piezo_ros.core.control import PidGains, RoundedTriangle
-from piezo_ros.core.control.servo import Servo
+from piezo_ros.core.control.servo import Servo, target_ramp
 from piezo_ros.nodes.controller import ControllerNode
 
 GAINS = PidGains(kp=2.5e6, ki=1.8e8)
@@ -43,11 +43,13 @@ def lockstep(g, stage, probe, ctl, steps: int, reference) -> None:
         g.wait_for(lambda: ctl.servo.target[0] == float(reference(k)), what='the target')
 
 
-def twin(steps: int, reference) -> np.ndarray:
+def twin(steps: int, reference, prediction: str = 'hold') -> np.ndarray:
     """Offline: the controller's law on the core's stage, each command acting from its
-    sample's instant; the target for step k + 1 given after the command of step k."""
+    sample's instant; the target for step k + 1 given after the command of step k (with a
+    prediction: at the instant of sample k, taken at the stamp of sample k + 1)."""
     stage = PiezoStage(StageParams(), 1e-3)
     servo = Servo([StageParams()], GAINS, [-30.0], [150.0], 1e-3)
+    ramp = target_ramp(prediction, 1)
     x = [stage.x[0]]
     stage.advance()  # the first sample engages the controller; it commands from the next
     x.append(stage.x[0])
@@ -56,7 +58,10 @@ def twin(steps: int, reference) -> np.ndarray:
     for k in range(2, steps + 1):
         stage.advance()
         x.append(stage.x[0])
-        stage.apply(servo.step(stage.x))
+        stage.apply(servo.step(stage.x) if ramp is None else
+                    servo.step_ramped(stage.x, ramp, k * 1_000_000))
+        if ramp is not None:
+            ramp.set(k * 1_000_000, np.array([reference(k)]), None, servo.target)
         servo.target[:] = reference(k)
     return np.array(x)
 
@@ -76,6 +81,26 @@ def test_the_external_loop_tracks_a_triangle_and_equals_its_offline_twin():
     error = (x - r)[250:]
     # the static feedforward has no inverse dynamics: the loop takes up the stage's 14 ms lag
     assert np.sqrt(np.mean(error ** 2)) <= 0.05 * 40e-6
+
+
+def test_targets_on_a_parabola_give_the_external_loop_its_inverse_dynamics():
+    """target_prediction parabola: each sample takes the reference where the parabola
+    through the last three is at its stamp, with that slope for the feedforward; the loop
+    over DDS equals its offline twin, and lags the triangle far less than held."""
+    def reference(k: int) -> float:
+        return REFERENCE.sample(np.array([k * 1e-3]))[0][0]
+
+    steps = 500
+    with started() as (g, stage, probe):
+        ctl = controller(g, target_prediction='parabola')
+        lockstep(g, stage, probe, ctl, steps, reference)
+        x = np.array(probe.states.x())
+    np.testing.assert_allclose(x, twin(steps, reference, 'parabola')[:len(x)], rtol=0,
+                               atol=1e-9 * 40e-6)
+    r = np.array([reference(k) for k in range(len(x))])
+    held = twin(steps, reference)[:len(x)]
+    rms = np.sqrt(np.mean((x - r)[250:] ** 2))
+    assert rms <= 0.2 * np.sqrt(np.mean((held - r)[250:] ** 2))
 
 
 def test_stale_feedback_is_detected_and_nothing_is_sent():
@@ -181,7 +206,9 @@ def test_bad_gains_or_compensator_exit_with_a_reason():
     import sys
     for args, reason in ((['-p', 'kp:=.nan'], 'kp must be a finite'),
                          (['-p', 'compensator_alpha:=1.5', '-p', 'compensator_gamma:=0.0'],
-                          'no unique inverse')):
+                          'no unique inverse'),
+                         (['-p', 'target_prediction:=cubic'],
+                          "target_prediction must be one of hold, ramp, parabola, got 'cubic'")):
         proc = subprocess.run([sys.executable, '-m', 'piezo_ros.nodes.controller', '--ros-args',
                                *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and reason in proc.stderr, proc.stderr
@@ -280,7 +307,7 @@ def test_the_controller_and_the_stage_s_servo_declare_one_servo_law():
     from piezo_ros.nodes.stage import SERVO
     stage_law = {n: (v, d.dynamic_typing) for n, v, d in SERVO}
     law = {n: (v, d.dynamic_typing) for n, v, d in PARAMETERS if n in stage_law}
-    assert len(law) == 15 and all(stage_law[n] == law[n] for n in law)
+    assert len(law) == 16 and all(stage_law[n] == law[n] for n in law)
     d = [1.0e-6, 1.3e-6]
     with started(joint_names=['x', 'y']) as (g, stage, probe):
         ctl = controller(g, compensator_d=d)

@@ -12,7 +12,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_ros.core import names
 from piezo_ros.core.cdr import UNDECODABLE, JointStateDecoder, decode_float64, float64_multi_array
-from piezo_ros.core.control.servo import Servo, check_compensator, servo_settings
+from piezo_ros.core.control.servo import (Servo, TargetRamp, check_compensator, servo_settings,
+                                          target_ramp)
 from piezo_ros.core.control.targets import target_fault
 from piezo_ros.core.model.params import (VOLTAGE_MAX_V, VOLTAGE_MIN_V,
                                          ParameterError, joint_limits)
@@ -66,6 +67,7 @@ class ControllerNode(Node):
               lambda v: _check(v, self._joints or _placeholder_joints(v)))
         self.add_post_set_parameters_callback(lambda _p: self._rebuild())
         self._servo: Servo | None = None
+        self._ramp: TargetRamp | None = None  # target_prediction's, with the servo
         self._last_stamp_ns: int | None = None
         self._period_s = 0.0
         self._last_seen_ns = 0
@@ -98,15 +100,16 @@ class ControllerNode(Node):
         if self._servo is None:
             return
         old = self._servo
-        self._servo = self._make(self._joints)
+        self._servo, self._ramp = self._make(self._joints)
         self._servo.target[:] = old.target
         self._servo.engage(old.pid.u, old.reading)
 
-    def _make(self, joints: list[str]) -> Servo:
+    def _make(self, joints: list[str]) -> tuple[Servo, TargetRamp | None]:
         values = {n: self.get_parameter(n).value for n, _, _ in PARAMETERS}
         compensator, gains, (low, high) = _check(values, joints)
-        return Servo(compensator, gains, np.array(low), np.array(high), PERIOD_S,
-                     bool(values['feedforward']))
+        return (Servo(compensator, gains, np.array(low), np.array(high), PERIOD_S,
+                      bool(values['feedforward'])),
+                target_ramp(values['target_prediction'], len(joints)))
 
     def _on_feedback(self, data: bytes) -> None:
         try:
@@ -135,7 +138,7 @@ class ControllerNode(Node):
         self._last_seen_ns = self.get_clock().now().nanoseconds
         if self._servo is None:
             try:
-                self._servo = self._make(joints)
+                self._servo, self._ramp = self._make(joints)
             except ParameterError as exc:  # a per-joint compensator for other joints
                 self._refuse(f'the compensator does not fit joints {joints}: {exc}')
                 return
@@ -157,7 +160,9 @@ class ControllerNode(Node):
             self._servo.engage(effort, x)
             return
         self._period_s = gap_s
-        u = self._servo.step(x, self._period_s)
+        # a ramp's targets are taken at the sample's instant (they came on this clock)
+        u = self._servo.step(x, gap_s) if self._ramp is None else \
+            self._servo.step_ramped(x, self._ramp, stamp, gap_s)
         self._pub.publish(float64_multi_array(u))  # bytes: half the cost of the message
         self.commands_sent += 1
 
@@ -179,7 +184,11 @@ class ControllerNode(Node):
         if reason:
             self._refuse_target(f'targets {list(joint_names)}: {reason}')
             return
-        self._servo.target[[index[n] for n in joint_names]] = position
+        joints = np.array([index[n] for n in joint_names])
+        if self._ramp is not None:
+            self._ramp.set(self.get_clock().now().nanoseconds, position, joints,
+                           self._servo.target)
+        self._servo.target[joints] = position
 
     def _on_position(self, data: bytes) -> None:
         try:
@@ -191,8 +200,11 @@ class ControllerNode(Node):
             reason = target_fault(self._joints, np.full(len(self._joints), value), self._joints)
             if reason:
                 self._refuse_target(f'position: {reason}')
-            else:
-                self._servo.target[:] = value
+                return
+            if self._ramp is not None:
+                self._ramp.set(self.get_clock().now().nanoseconds, np.array([value]), None,
+                               self._servo.target)
+            self._servo.target[:] = value
 
     def _refuse_target(self, reason: str) -> None:
         self.bad_targets += 1

@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import COMPENSATOR_FILE, SLEW_NONE_V_PER_S
+from piezo_ros.core.control.servo import COMPENSATOR_FILE, SLEW_NONE_V_PER_S, TARGET_PREDICTION
 from piezo_ros.core.model.params import PHYSICAL, ParameterError, StageParams, yaml_float_hint
 from piezo_ros.nodes.rclpy_compat import SetParametersService
 
@@ -62,6 +62,7 @@ def servo_parameters(scope: str = '') -> tuple[tuple[str, Any, ParameterDescript
          describe(f'{scope}time constant of the derivative filter [s]')),
         ('slew_v_per_s', SLEW_NONE_V_PER_S,
          describe(f'{scope}largest output change [V/s]; 1.0e12 = none')),
+        (TARGET_PREDICTION[0], TARGET_PREDICTION[1], describe(scope + TARGET_PREDICTION[2])),
         (COMPENSATOR_FILE[0], COMPENSATOR_FILE[1], describe(scope + COMPENSATOR_FILE[2])),
     ) + tuple((f'compensator_{n}', getattr(model, n), per_joint(
         f'{scope}the compensator\'s model of the stage, {n} (Table 1 unless set)'))

@@ -20,8 +20,8 @@ from piezo_ros.core import names
 from piezo_ros.core.cdr import (UNDECODABLE, JointStateDecoder, JointStateEncoder,
                                 decode_float64, decode_float64_multi_array)
 from piezo_ros.core.control.pid import PidGains
-from piezo_ros.core.control.servo import (TARGET_PREDICTIONS, SensorModel, Servo,
-                                          check_compensator, servo_settings, target_ramp)
+from piezo_ros.core.control.servo import (SensorModel, Servo, check_compensator,
+                                          servo_settings, target_ramp)
 from piezo_ros.core.control.targets import target_fault
 from piezo_ros.core.model.commands import CommandFilter, Filtered, Verdict
 from piezo_ros.core.model.params import (RATE_HZ_MAX, RATE_HZ_MIN, VOLTAGE_MAX_V,
@@ -89,12 +89,6 @@ SERVO = (
     ('sensor_resolution_m', 0.0, describe('sensor quantisation step [m], 0 = none')),
     ('sensor_bandwidth_hz', 0.0, describe('sensor first-order bandwidth [Hz], 0 = none')),
     ('sensor_seed', 0, describe('seed of the sensor noise')),
-    ('target_prediction', TARGET_PREDICTIONS[0], describe(
-        'servo: between targets, hold the last (hold), continue it along the slope from '
-        'the one before (ramp) or along the parabola through the last three where they came '
-        'at like intervals (parabola), for at most their interval: a faster servo then '
-        'follows a trajectory sent sample by sample, and the feedforward aims ahead by its '
-        'slope')),
 ) + servo_parameters('servo: ')
 OUTPUTS = (names.JOINT_STATES, names.APPLIED_COMMANDS, names.DISPLACEMENT, names.HYSTERESIS,
            names.APPLIED_VOLTAGE)
@@ -146,7 +140,7 @@ class Config:
     sensor: SensorModel
     compensator: tuple[StageParams, ...]
     servo_every: int = 1  # servo steps per tick
-    prediction: str = 'hold'  # targets between those given: TARGET_PREDICTIONS
+    prediction: str = 'hold'  # targets between those given: servo.TARGET_PREDICTIONS
 
 
 def servo_every(servo_rate_hz: float, rate_hz: float) -> int:
@@ -178,9 +172,6 @@ def _check(values: dict[str, Any], joint_names: list[str]) -> Config:
     check_compensator(compensator, 1.0 / rate_hz / every, *limits)
     sensor = SensorModel(values['sensor_noise_rms_m'], values['sensor_resolution_m'],
                          values['sensor_bandwidth_hz'], values['sensor_seed'])
-    if values['target_prediction'] not in TARGET_PREDICTIONS:
-        raise ParameterError(f'target_prediction must be one of {", ".join(TARGET_PREDICTIONS)}'
-                             f', got {values["target_prediction"]!r}')
     return Config(params, rate_hz, limits, bool(values['servo']), bool(values['feedforward']),
                   gains, sensor, compensator, every, values['target_prediction'])
 

@@ -185,20 +185,21 @@ class Servo:
         self.inverse.apply(u)
         return u
 
-    def step_ramped(self, x: np.ndarray, ramp: TargetRamp, t_ns: int) -> np.ndarray:
+    def step_ramped(self, x: np.ndarray, ramp: TargetRamp, t_ns: int,
+                    dt_s: float | None = None) -> np.ndarray:
         """`step` with the ramp's targets at t_ns and, while they move, their velocity
         (before the ramp's first target: `step` on the targets held)."""
         if self._one is not None:  # floats throughout, as `step`
             now = ramp.at_one(t_ns)
             if now is None:
-                return self.step(x)
+                return self.step(x, dt_s)
             self.target[0] = now[0]
-            return np.array([self._step_one(x, self.dt_s, now[1])])
+            return np.array([self._step_one(x, self.dt_s if dt_s is None else dt_s, now[1])])
         now = ramp.at(t_ns)
         if now is None:
-            return self.step(x)
+            return self.step(x, dt_s)
         self.target[:] = now
-        return self.step(x, velocity=ramp.velocity(t_ns))
+        return self.step(x, dt_s, ramp.velocity(t_ns))
 
     def _step_one(self, x: np.ndarray | float, dt_s: float, velocity: float) -> float:
         """`step` of a one-joint servo on floats: the same arithmetic as the arrays' path,
@@ -315,6 +316,12 @@ def target_ramp(prediction: str, joints: int) -> TargetRamp | None:
 SLEW_NONE_V_PER_S = 1.0e12  # a parameter value meaning no slew limit (ROS has no inf default)
 
 
+TARGET_PREDICTION = (
+    'target_prediction', TARGET_PREDICTIONS[0],
+    'between targets, hold the last (hold), continue it along the slope from the one before '
+    '(ramp) or along the parabola through the last three where they came at like intervals '
+    '(parabola), for at most their interval, its end included: a faster servo then follows '
+    'a trajectory sent sample by sample, and the feedforward aims ahead by its slope')
 COMPENSATOR_FILE = (
     'compensator_params_file', '',
     "a piezo_stage parameter file (piezo_identify's output) whose model the compensator "
@@ -325,11 +332,13 @@ COMPENSATOR_FILE = (
 def servo_settings(values: dict, joint_names: Sequence[str]
                    ) -> tuple[tuple[StageParams, ...], PidGains]:
     """The compensator (from compensator_params_file, or the compensator_<name> values,
-    numbers or per-joint lists) and the gains of a servo, as nodes declare them.
+    numbers or per-joint lists) and the gains of a servo, as nodes declare them (their
+    target_prediction checked too).
 
     Raises:
         ParameterError: If the compensator cannot be read, has no unique inverse (the
-            classical model; check_compensator checks any model) or a gain is invalid.
+            classical model; check_compensator checks any model), a gain is invalid or the
+            target_prediction unknown.
     """
     from piezo_ros.core.control.inverse import check_invertible
     from piezo_ros.core.model.params import PHYSICAL, joint_params
@@ -341,6 +350,9 @@ def servo_settings(values: dict, joint_names: Sequence[str]
         compensator = joint_params({n: values[f'compensator_{n}'] for n in PHYSICAL},
                                    list(joint_names))
         check_invertible(compensator)
+    if values['target_prediction'] not in TARGET_PREDICTIONS:
+        raise ParameterError(f'target_prediction must be one of {", ".join(TARGET_PREDICTIONS)}'
+                             f', got {values["target_prediction"]!r}')
     slew = values['slew_v_per_s']
     gains = PidGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
                      derivative_filter_s=values['derivative_filter_s'],
