@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -37,11 +38,21 @@ def node_process(module: str, *params: str, log: Path, **kwargs) -> subprocess.P
 
 
 def end(proc: subprocess.Popen, sig: int = signal.SIGINT) -> int:
+    """Signal proc and wait for it; one still running after 20 s has its threads' stacks
+    printed (gdb, where there is one: what it hung in), then is killed."""
     if proc.poll() is None:
         proc.send_signal(sig)
         try:
             proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
+            if shutil.which('gdb'):
+                # py-bt: Python's frames, where its gdb script is installed beside it
+                stacks = subprocess.run(['gdb', '-p', str(proc.pid), '-batch', '-iex',
+                                         'set auto-load safe-path /', '-ex',
+                                         'thread apply all py-bt', '-ex',
+                                         'thread apply all bt'], capture_output=True,
+                                        text=True, timeout=60).stdout
+                print(f'{proc.args} hung 20 s after signal {sig}:\n{stacks}')
             proc.kill()
             proc.wait()
     return proc.returncode
