@@ -184,11 +184,7 @@ class ControllerNode(Node):
         if reason:
             self._refuse_target(f'targets {list(joint_names)}: {reason}')
             return
-        joints = np.array([index[n] for n in joint_names])
-        if self._ramp is not None:
-            self._ramp.set(self.get_clock().now().nanoseconds, position, joints,
-                           self._servo.target)
-        self._servo.target[joints] = position
+        self._retarget(position, np.array([index[n] for n in joint_names]))
 
     def _on_position(self, data: bytes) -> None:
         try:
@@ -200,11 +196,16 @@ class ControllerNode(Node):
             reason = target_fault(self._joints, np.full(len(self._joints), value), self._joints)
             if reason:
                 self._refuse_target(f'position: {reason}')
-                return
-            if self._ramp is not None:
-                self._ramp.set(self.get_clock().now().nanoseconds, np.array([value]), None,
-                               self._servo.target)
-            self._servo.target[:] = value
+            else:
+                self._retarget(np.array([value]), None)
+
+    def _retarget(self, values: np.ndarray, joints: np.ndarray | None) -> None:
+        """New targets for every joint (or those indexed by joints), now; a ramp is
+        continued from them."""
+        if self._ramp is not None:
+            self._ramp.set(self.get_clock().now().nanoseconds, values, joints,
+                           self._servo.target)
+        self._servo.target[slice(None) if joints is None else joints] = values
 
     def _refuse_target(self, reason: str) -> None:
         self.bad_targets += 1
