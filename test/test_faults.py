@@ -132,8 +132,17 @@ def test_flood_of_commands_keeps_rate_memory_and_records_every_command(tmp_path)
             g.wait_for(lambda: len(diag) >= count + 3, what='diagnostics after the flood')
             after, rss_end = diag[count:], rss_kib(stage.pid)
             # the stage's writer keeps its newest 10000 applied commands until taken
-            g.wait_for(lambda: int(taken.get(names.last_sequence_key('/applied_commands'), 0))
-                       >= n + 1, timeout_s=120.0, what='the recorder to take the last command')
+
+            def last_taken() -> int:
+                return int(taken.get(names.last_sequence_key('/applied_commands'), 0))
+            try:
+                g.wait_for(lambda: last_taken() >= n + 1, timeout_s=120.0,
+                           what='the recorder to take the last command')
+            except AssertionError as exc:  # say which side stopped short
+                raise AssertionError(
+                    f'{exc}: the stage published {diag[-1][names.APPLIED_PUBLISHED]:.0f} '
+                    f'applied commands, the recorder took them up to sequence {last_taken()}'
+                ) from None
     finally:
         end(stage)
         status = end(recorder)
